@@ -1,0 +1,197 @@
+"""Code generation: sympy equations -> CasADi SX functions -> C sources.
+
+CasADi's code generator writes the function bodies (``<model>_casadi.c/.h``); jinja2
+templates in ``templates/c/`` write the glue (the P-control simulator, a model header).
+Sources are produced in memory as :class:`GeneratedSources` and are byte-deterministic,
+so the checked-in copies in ``generated/<model>/`` can be compared exactly.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import sympy as sp
+
+from ._templating import TEMPLATE_DIR, output_name, render_template
+from .derive import EquationsOfMotion
+from .errors import CodegenError
+from .functions import ModelFunctions, build_functions
+
+GENERATOR_VERSION = "1"  # bump when the generated code changes for the same model
+TEMPLATES = ("c/MODEL_model.h.jinja", "c/MODEL_psim.c.jinja")
+
+_UNARY = {
+    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.asin: ca.asin, sp.acos: ca.acos,
+    sp.atan: ca.atan, sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.tanh: ca.tanh, sp.exp: ca.exp,
+    sp.log: ca.log, sp.Abs: ca.fabs, sp.sign: ca.sign,
+}
+
+
+def sympy_to_casadi(exprs: list[sp.Expr], symbols: dict[sp.Symbol, object]) -> list[ca.SX]:
+    """Translate sympy expressions to CasADi SX, sharing common subtrees.
+
+    ``symbols`` maps every free symbol to an SX variable or a number. Iterative (no
+    recursion limit) and memoized on sympy nodes, so DAG-shaped expressions from the
+    recursive formulation stay linear in size.
+    """
+    memo: dict[sp.Basic, ca.SX] = {}
+    out = []
+    for root in exprs:
+        stack = [(sp.sympify(root), False)]
+        while stack:
+            node, expanded = stack.pop()
+            if node in memo:
+                continue
+            if not expanded and node.args and not node.is_Number:
+                stack.append((node, True))
+                stack.extend((a, False) for a in node.args if a not in memo)
+                continue
+            memo[node] = _node_to_casadi(node, memo, symbols)
+        out.append(memo[sp.sympify(root)])
+    return out
+
+
+def _node_to_casadi(node: sp.Basic, memo: dict, symbols: dict) -> ca.SX:
+    if node.is_Symbol:
+        if node not in symbols:
+            raise CodegenError(f"symbol {node} has no value")
+        return ca.SX(symbols[node]) if isinstance(symbols[node], (int, float)) else symbols[node]
+    if node.is_Number or node is sp.pi or node is sp.E:
+        return ca.SX(float(node))
+    args = [memo[a] for a in node.args]
+    if node.is_Add:
+        total = args[0]
+        for a in args[1:]:
+            total = total + a
+        return total
+    if node.is_Mul:
+        prod = args[0]
+        for a in args[1:]:
+            prod = prod * a
+        return prod
+    if node.is_Pow:
+        base, expo = node.args
+        if expo == sp.Rational(1, 2):
+            return ca.sqrt(args[0])
+        if expo.is_Integer and abs(int(expo)) <= 4:
+            k = abs(int(expo))
+            value = args[0] if k == 1 else (args[0] * args[0] if k == 2 else ca.power(args[0], k))
+            return 1 / value if int(expo) < 0 else value
+        return ca.power(args[0], args[1])
+    if node.func == sp.atan2:
+        return ca.atan2(args[0], args[1])
+    if node.func in _UNARY:
+        return _UNARY[node.func](args[0])
+    raise CodegenError(f"cannot translate {node.func.__name__} to CasADi (in {node})")
+
+
+def casadi_functions(eom: EquationsOfMotion) -> ModelFunctions:
+    """The model's CasADi functions (parameters substituted by their values)."""
+    n = eom.n
+    q, qdot = ca.SX.sym("q", n), ca.SX.sym("qdot", n)
+    symbols: dict = {s: q[i] for i, s in enumerate(eom.q)}
+    symbols.update({s: qdot[i] for i, s in enumerate(eom.u)})
+    symbols.update(eom.parameters)
+    exprs = list(eom.mass_matrix) + list(eom.bias)
+    has_energy = eom.kinetic is not None and eom.potential is not None
+    if has_energy:
+        exprs += [eom.kinetic, eom.potential]
+    values = sympy_to_casadi(exprs, symbols)
+    M = ca.reshape(ca.vertcat(*values[: n * n]), n, n).T  # sympy iterates row-major
+    N = ca.vertcat(*values[n * n: n * n + n])
+    kinetic, potential = (values[-2], values[-1]) if has_energy else (None, None)
+    return build_functions(eom.model.name, q, qdot, M, N, kinetic, potential)
+
+
+@dataclass(frozen=True)
+class GeneratedSources:
+    """C sources of one model, in memory: file name -> text."""
+
+    name: str
+    files: dict[str, str]
+    casadi_version: str
+    seconds: float
+
+    @property
+    def content_hash(self) -> str:
+        """sha256 over file names and contents (the build cache key's main part)."""
+        h = hashlib.sha256()
+        for fname in sorted(self.files):
+            h.update(fname.encode() + b"\0" + self.files[fname].encode() + b"\0")
+        return h.hexdigest()
+
+    def write(self, directory: Path) -> list[Path]:
+        """Write every file into ``directory`` (created); returns the paths."""
+        directory.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for fname in sorted(self.files):
+            path = directory / fname
+            path.write_text(self.files[fname])
+            paths.append(path)
+        return paths
+
+    @property
+    def c_files(self) -> list[str]:
+        return sorted(f for f in self.files if f.endswith(".c"))
+
+
+def generate(eom: EquationsOfMotion, functions: ModelFunctions) -> GeneratedSources:
+    """Generate the C sources of a model (CasADi bodies + rendered templates)."""
+    t0 = time.perf_counter()
+    name = eom.model.name
+    files: dict[str, str] = {}
+    stem = f"{name}_casadi"
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            cg = ca.CodeGenerator(f"{stem}.c", {"with_header": True, "indent": 2})
+            for f in functions.all():
+                cg.add(f)
+            cg.generate(tmp + "/")
+        except RuntimeError as exc:
+            raise CodegenError(f"CasADi code generation failed for {name}: {exc}") from exc
+        for suffix in (".c", ".h"):
+            files[stem + suffix] = (Path(tmp) / (stem + suffix)).read_text()
+    context = _template_context(eom, functions)
+    for template in [t for t in TEMPLATES if (TEMPLATE_DIR / t).exists()]:  # TEMP until psim lands
+        files[output_name(template, name)] = render_template(template, context)
+    files["manifest.json"] = json.dumps(_manifest(eom, functions), indent=2, sort_keys=True) + "\n"
+    return GeneratedSources(name=name, files=files, casadi_version=ca.__version__,
+                            seconds=time.perf_counter() - t0)
+
+
+def _template_context(eom: EquationsOfMotion, functions: ModelFunctions) -> dict:
+    model, held = eom.model, functions.held_dynamics
+    return {
+        "name": model.name,
+        "n": eom.n,
+        "coordinates": list(model.coordinates),
+        "casadi_header": f"{model.name}_casadi.h",
+        "held_function": held.name(),
+        "sz_arg": int(held.sz_arg()), "sz_res": int(held.sz_res()),
+        "sz_iw": int(held.sz_iw()), "sz_w": int(held.sz_w()),
+        "functions": [{"name": f.name(), "sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
+                       "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())} for f in functions.all()],
+        "upper": list(model.bounds.upper), "lower": list(model.bounds.lower),
+        "start": list(model.task.start), "target": list(model.task.target),
+        "generator_version": GENERATOR_VERSION,
+    }
+
+
+def _manifest(eom: EquationsOfMotion, functions: ModelFunctions) -> dict:
+    return {
+        "model": eom.model.name,
+        "n": eom.n,
+        "coordinates": list(eom.model.coordinates),
+        "method": eom.method,
+        "casadi_version": ca.__version__,
+        "generator_version": GENERATOR_VERSION,
+        "functions": {f.name(): {"inputs": [f.name_in(i) for i in range(f.n_in())],
+                                 "outputs": [f.name_out(i) for i in range(f.n_out())],
+                                 "instructions": int(f.n_instructions())}
+                      for f in functions.all()},
+    }

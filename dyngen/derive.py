@@ -1,0 +1,151 @@
+"""Derivation of the equations of motion M(q) qddot + N(q, qdot) = R (eq. 1) in sympy.
+
+Energy models use Lagrange's equations directly:
+
+.. code:: text
+
+    M = d^2 T / dqdot^2
+    N = (dM/dt) qdot - dT/dq + dV/dq - Q,     dM/dt qdot = d(M qdot)/dq qdot
+
+Models given by their equations (``[equations]``, as the paper's eq. 10) are taken as they
+are; serial arms use a recursive Newton-Euler formulation (:mod:`dyngen.serial`), which
+grows linearly with the number of links.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import sympy as sp
+
+from .errors import DerivationError, ModelError
+from .model import ManipulatorModel
+
+SIMPLIFY_MAX_OPS = 120  # entries with more operations are left as derived (simplify is slow)
+
+
+@dataclass(frozen=True)
+class EquationsOfMotion:
+    """M(q) qddot + N(q, qdot) = R for one model.
+
+    ``mass_matrix`` (n x n) and ``bias`` (n x 1) are sympy matrices in the coordinate
+    symbols ``q``, velocity symbols ``u`` and the parameter symbols (values in
+    ``parameters``). ``kinetic``/``potential`` are None for ``[equations]`` models.
+    ``method`` is ``lagrange``, ``equations`` or ``recursive``.
+    """
+
+    model: ManipulatorModel
+    q: tuple[sp.Symbol, ...]
+    u: tuple[sp.Symbol, ...]
+    mass_matrix: sp.Matrix
+    bias: sp.Matrix
+    kinetic: sp.Expr | None
+    potential: sp.Expr | None
+    parameters: dict[sp.Symbol, float]
+    method: str
+    seconds: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return len(self.q)
+
+    def numeric(self) -> tuple[sp.Matrix, sp.Matrix]:
+        """(M, N) with the parameter values substituted."""
+        subs = self.parameters
+        return self.mass_matrix.xreplace(subs), self.bias.xreplace(subs)
+
+    def operation_count(self) -> int:
+        """sympy operation count of M and N (shared subexpressions counted once)."""
+        exprs = list(self.mass_matrix) + list(self.bias)
+        replacements, reduced = sp.cse(exprs, optimizations=None)
+        return int(sum(sp.count_ops(e) for _, e in replacements) + sum(sp.count_ops(e) for e in reduced))
+
+
+def _compact(expr: sp.Expr) -> sp.Expr:
+    """Simplify small entries so the printed equations are readable."""
+    if expr == 0 or sp.count_ops(expr) > SIMPLIFY_MAX_OPS:
+        return expr
+    candidate = sp.factor_terms(sp.simplify(expr))
+    return candidate if sp.count_ops(candidate) <= sp.count_ops(expr) else expr
+
+
+def _lagrange(model: ManipulatorModel) -> tuple[sp.Matrix, sp.Matrix]:
+    q, u = sp.Matrix(model.q), sp.Matrix(model.u)
+    T = sp.sympify(model.kinetic)
+    V = sp.sympify(model.potential or 0)
+    if T.free_symbols & set(model.u) == set():
+        raise ModelError(f"{model.source}: [energy].kinetic: does not depend on any velocity <q>_dot")
+    M = sp.hessian(T, u)
+    Mu = M * u
+    dM_dt_u = Mu.jacobian(q) * u
+    dT_dq = sp.Matrix([sp.diff(T, qi) for qi in q])
+    dV_dq = sp.Matrix([sp.diff(V, qi) for qi in q])
+    Q = sp.Matrix(model.generalized_forces) if model.generalized_forces else sp.zeros(model.n, 1)
+    N = dM_dt_u - dT_dq + dV_dq - Q
+    # Terms of M qddot hidden in T (a velocity-quadratic T has M independent of u).
+    if any(s in set(model.u) for s in M.free_symbols):
+        raise ModelError(f"{model.source}: [energy].kinetic: must be quadratic in the velocities "
+                         "(the mass matrix depends on a velocity)")
+    return M.applyfunc(_compact), N.applyfunc(_compact)
+
+
+def derive(model: ManipulatorModel) -> EquationsOfMotion:
+    """Derive M(q) and N(q, qdot) of ``model`` and check M at the task's start.
+
+    Raises
+    ------
+    ModelError
+        If the mass matrix is not symmetric positive definite at q^0, or the energy is not
+        a valid kinetic energy.
+    """
+    t0 = time.perf_counter()
+    kinetic, potential = model.kinetic, model.potential
+    if model.kinetic is not None:
+        M, N = _lagrange(model)
+        method, field_name = "lagrange", "[energy].kinetic"
+    elif model.mass_matrix is not None:
+        M, N = sp.Matrix(model.mass_matrix), sp.Matrix(model.bias)
+        method, field_name = "equations", "[equations].mass_matrix"
+        bad = sorted(str(s) for s in M.free_symbols if s in set(model.u))
+        if bad:
+            raise ModelError(f"{model.source}: [equations].mass_matrix: depends on velocities {bad}")
+    elif model.serial_arm is not None:
+        from .serial import serial_arm_equations
+
+        eqs = serial_arm_equations(model.serial_arm, model.q, model.u)
+        M, N, kinetic, potential = eqs.mass_matrix, eqs.bias, eqs.kinetic, eqs.potential
+        method, field_name = "recursive", "[serial_arm]"
+    else:  # pragma: no cover - validate_model rejects this
+        raise DerivationError(f"{model.source}: no dynamics given")
+    eom = EquationsOfMotion(model=model, q=model.q, u=model.u, mass_matrix=M, bias=N,
+                            kinetic=kinetic, potential=potential, parameters=model.parameter_symbols,
+                            method=method, seconds=time.perf_counter() - t0)
+    _check_mass_matrix(eom, field_name)
+    return eom
+
+
+def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
+    """M must be symmetric positive definite at the task's start (zero velocity)."""
+    model = eom.model
+    M, _ = eom.numeric()
+    subs = dict(zip(eom.q, model.task.start))
+    try:
+        values = np.array(M.xreplace(subs).evalf(), dtype=float)
+    except (TypeError, ValueError):
+        raise ModelError(f"{model.source}: {field_name}: mass matrix is not numeric at the task's start") from None
+    where = f"{model.source}: {field_name}: mass matrix at the task's start q = {list(model.task.start)}"
+    if not np.all(np.isfinite(values)):
+        raise ModelError(f"{where} is not finite")
+    if not np.allclose(values, values.T, rtol=1e-12, atol=1e-12 * np.abs(values).max()):
+        raise ModelError(f"{where} is not symmetric")
+    eig = np.linalg.eigvalsh(values)
+    if eig.min() <= 1e-12 * max(1.0, eig.max()):
+        raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")
+
+
+def expression_strings(matrix: sp.Matrix) -> list:
+    """sympy-parsable strings of a matrix (rows of strings) or column vector (strings)."""
+    if matrix.shape[1] == 1:
+        return [sp.sstr(e) for e in matrix]
+    return [[sp.sstr(matrix[i, j]) for j in range(matrix.shape[1])] for i in range(matrix.shape[0])]
