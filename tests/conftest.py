@@ -1,0 +1,48 @@
+"""Shared fixtures: an isolated build cache, compiled built-in models, a seeded rng,
+and ``--update-golden`` to rewrite the checked-in generated code."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+
+def pytest_addoption(parser):
+    parser.addoption("--update-golden", action="store_true",
+                     help="rewrite generated/<model>/ from the current code generator")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def isolated_cache(tmp_path_factory):
+    """Every test session builds into its own cache directory."""
+    path = tmp_path_factory.mktemp("dyngen-cache")
+    old = os.environ.get("DYNGEN_CACHE_DIR")
+    os.environ["DYNGEN_CACHE_DIR"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("DYNGEN_CACHE_DIR", None)
+    else:
+        os.environ["DYNGEN_CACHE_DIR"] = old
+
+
+_COMPILED: dict = {}
+
+
+@pytest.fixture(scope="session")
+def compiled_models(isolated_cache):
+    """name -> CompiledModel, built once per session."""
+    from dyngen.build import build_model
+    from dyngen.models import get_model
+
+    def get(name: str):
+        if name not in _COMPILED:
+            _COMPILED[name] = build_model(get_model(name))
+        return _COMPILED[name]
+
+    return get
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(42)
