@@ -137,9 +137,222 @@ def _rows(mass_matrix):
     return mass_matrix if isinstance(mass_matrix[0], list) else [[s] for s in mass_matrix]
 
 
+# ------------------------------------------------------------------- simulate and shoot
+
+def _simulate_config(args):
+    from .simulate import SimulateConfig
+
+    return SimulateConfig(rtol=args.rtol, atol=args.atol, t_max=args.t_max)
+
+
+def _control_args(args, compiled, need_switch: bool):
+    """--order, --start (and --switch) in 1-based CLI terms -> 0-based values."""
+    from .synthesize import moving_joints
+
+    model = compiled.model
+    moving = moving_joints(model)
+    order = parse_order(args.order) if args.order else moving
+    if sorted(order) != sorted(moving):
+        raise CliError(f"--order {args.order}: must be a permutation of the moving joints "
+                       f"{','.join(str(k + 1) for k in moving)} (numbered from 1)")
+    if args.start is None:
+        if len(order) > 1:
+            raise CliError(f"--start: {len(order) - 1} start value(s) needed for order {args.order}")
+        start = ()
+    else:
+        start = parse_floats(args.start, "--start")
+    if len(start) != max(len(order) - 1, 0):
+        raise CliError(f"--start: expected {len(order) - 1} value(s) (one per joint after the first), got {len(start)}")
+    switch = None
+    if need_switch:
+        if args.switch is None:
+            raise CliError("--switch: switching values q^s are required (one per joint)")
+        switch = parse_floats(args.switch, "--switch")
+        if len(switch) != model.n:
+            raise CliError(f"--switch: expected {model.n} values (one per joint), got {len(switch)}")
+    return order, start, switch
+
+
+def cmd_simulate(args) -> int:
+    from . import report
+    from .errors import SimulationError
+    from .simulate import PControl, Simulator
+
+    compiled = build(args.model)
+    order, start, switch = _control_args(args, compiled, need_switch=True)
+    sim = Simulator(compiled, _simulate_config(args))
+    control = PControl(order, start, switch)
+    try:
+        result = sim.run(control)
+    except SimulationError as exc:
+        raise CliError(str(exc).replace("`start_values", "`--start").replace("`switch_values", "`--switch")) from None
+    if args.plot and np.isfinite(result.T):
+        report.plot_motion(report.sample(sim, control, result.T), compiled.model, Path(args.plot))
+    if args.json:
+        emit_json(report.simulation_json(result, compiled.model))
+    else:
+        report.print_simulation(result, compiled.model)
+        if args.plot:
+            print(f"figure: {args.plot}")
+    return 0 if result.success else EXIT_FAILED
+
+
+def cmd_shoot(args) -> int:
+    from . import report
+    from .shoot import ShootConfig, shoot
+    from .simulate import Simulator
+
+    compiled = build(args.model)
+    order, start, _ = _control_args(args, compiled, need_switch=False)
+    tol = None if args.method == "bisection" and args.tol is None else (args.tol or 1e-10)
+    config = ShootConfig(method=args.method, tol=tol, max_iterations=args.max_iterations,
+                         simulate=_simulate_config(args))
+    sim = Simulator(compiled, config.simulate)
+    res = shoot(compiled, order, start, config=config, simulator=sim)
+    if args.plot and np.isfinite(res.T):
+        report.plot_motion(report.sample(sim, res.control, res.T), compiled.model, Path(args.plot))
+    if args.json:
+        emit_json(report.shooting_json(res, compiled.model))
+    else:
+        print(f"shooting ({res.method}): {res.status.name.lower()} - {res.message}")
+        print(f"switch q^s = {report.fmt(res.switch_values, 6)}, residual max|F - q^f| = {res.max_residual:.2e}")
+        print(f"{res.iterations} iterations, {res.simulations} simulations, {res.seconds * 1e3:.2f} ms")
+        if res.simulation is not None:
+            report.print_simulation(res.simulation, compiled.model)
+    ok = res.success and res.simulation is not None and res.simulation.success
+    return 0 if ok else EXIT_FAILED
+
+
+# ---------------------------------------------------------------------- optimize, table1
+
+def _synthesis_config(args, compiled):
+    from .shoot import ShootConfig
+    from .synthesize import SynthesisConfig, moving_joints
+
+    orders = None
+    if getattr(args, "orders", None):
+        orders = tuple(parse_order(o, "--orders") for o in args.orders)
+        moving = sorted(moving_joints(compiled.model))
+        for o, text in zip(orders, args.orders):
+            if sorted(o) != moving:
+                raise CliError(f"--orders {text}: must be a permutation of the moving joints "
+                               f"{','.join(str(k + 1) for k in moving)} (numbered from 1)")
+    return SynthesisConfig(orders=orders, scan_points=args.scan_points, workers=args.workers,
+                           shoot=ShootConfig(tol=args.tol or 1e-10, simulate=_simulate_config(args)))
+
+
+def _progress(args):
+    if args.json or not sys.stderr.isatty():
+        return None
+
+    def show(done, total, res):
+        order = ",".join(str(k + 1) for k in res.order)
+        print(f"\r[{done}/{total}] order ({order}): T = {res.T:.4f} s", end="\n" if done == total else "",
+              file=sys.stderr, flush=True)
+    return show
+
+
+def cmd_optimize(args) -> int:
+    from . import report
+    from .simulate import Simulator
+    from .synthesize import synthesize
+
+    compiled = build(args.model)
+    result = synthesize(compiled, config=_synthesis_config(args, compiled), progress=_progress(args))
+    figures = _optimize_figures(args, compiled, result) if args.plot else []
+    if args.csv:
+        report.write_orders_csv(result, Path(args.csv))
+    if args.json:
+        doc = report.synthesis_json(result)
+        doc["figures"] = [str(f) for f in figures]
+        emit_json(doc)
+    else:
+        report.print_order_table(result, compiled.model)
+        for f in figures:
+            print(f"figure: {f}")
+    return 0 if result.best is not None else EXIT_FAILED
+
+
+def _optimize_figures(args, compiled, result) -> list[Path]:
+    from . import report
+    from .simulate import Simulator
+
+    out = Path(args.plot)
+    figures = [report.plot_start_scan(result, compiled.model, out / f"{compiled.model.name}_start_scan.png")]
+    if result.best is not None:
+        sim = Simulator(compiled)
+        b = result.best
+        motion = report.sample(sim, b.shooting.control, b.T)
+        figures.append(report.plot_motion(motion, compiled.model, out / f"{compiled.model.name}_p0_motion.png",
+                                          title=f"{compiled.model.name} P0-control: T = {b.T:.4f} s"))
+    return figures
+
+
+def cmd_table1(args) -> int:
+    from . import report
+    from .build import build_model
+    from .models import get_model
+    from .paper import PAPER_BEST_T, recompute_table1
+
+    compiled = build_model(get_model("polar"))
+    table = recompute_table1(compiled)
+    opt = table.optimum.best
+    if args.csv:
+        _table1_csv(table, Path(args.csv))
+    if args.json:
+        emit_json({
+            "rows": [{"no": r.paper.no, "order": list(r.paper.order), "start": r.paper.start,
+                      "paper": {"switch": r.paper.switch, "final": r.paper.final, "T": r.paper.T},
+                      "ours": {"switch": r.ours.switch_values, "final": r.ours.final, "T": r.ours.T,
+                               "status": r.ours.status.name.lower(), "residual": r.ours.max_residual},
+                      "paper_switch_replayed": {"final": r.replay.final, "T": r.replay.T},
+                      "T_rel_diff": r.T_rel_diff, "consistent": r.consistent, "note": r.note}
+                     for r in table.rows],
+            "optimum": report.order_json(opt) if opt else None,
+            "paper_best_T": PAPER_BEST_T,
+        })
+        return 0
+    print("Table 1 of the paper (polar manipulator, eq. 10), recomputed: ours solved to |F - q^f| <= 1e-10")
+    head = f"{'No':>2} {'order':>6} {'p':>6} | {'paper q^s':>14} {'paper F':>14} {'T':>6} | " \
+           f"{'our q^s':>16} {'our F':>16} {'T':>7} {'dT %':>6}"
+    print(head)
+    print("-" * len(head))
+    for r in table.rows:
+        p = r.paper
+        print(f"{p.no:>2} {str(p.order).replace(' ', ''):>6} {p.start:>6.3f} | {report.fmt(p.switch, 3):>14} "
+              f"{report.fmt(p.final, 3):>14} {p.T:>6.3f} | {report.fmt(r.ours.switch_values, 4):>16} "
+              f"{report.fmt(r.ours.final, 4):>16} {r.ours.T:>7.4f} {100 * r.T_rel_diff:>+6.2f}")
+    print("notes:")
+    for r in table.rows:
+        replay = f"paper's q^s replayed: F = {report.fmt(r.replay.final, 3)}, T = {r.replay.T:.3f}"
+        print(f"  row {r.paper.no}: {r.note}; {replay}")
+    if opt:
+        print(f"P0 optimum: order ({','.join(str(k + 1) for k in opt.order)}), start p = {opt.start_values[0]:.4f}, "
+              f"q^s = {report.fmt(opt.switch_values)}, F = {report.fmt(opt.final, 10)}, T = {opt.T:.4f} s "
+              f"(paper's best row: {PAPER_BEST_T:.3f} s)")
+        print(f"  certified by: {opt.certificate}")
+        print(f"  search: {table.optimum.simulations} simulations, {table.optimum.seconds * 1e3:.1f} ms")
+    return 0
+
+
+def _table1_csv(table, path: Path) -> None:
+    import csv
+
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["no", "order", "start", "paper_qs1", "paper_qs2", "paper_F1", "paper_F2", "paper_T",
+                    "qs1", "qs2", "F1", "F2", "T", "T_rel_diff"])
+        for r in table.rows:
+            p = r.paper
+            w.writerow([p.no, " ".join(map(str, p.order)), p.start, *p.switch, *p.final, p.T,
+                        *(f"{v:.12g}" for v in r.ours.switch_values), *(f"{v:.12g}" for v in r.ours.final),
+                        f"{r.ours.T:.12g}", f"{r.T_rel_diff:.6g}"])
+
+
 # --------------------------------------------------------------------------------- parser
 
-COMMANDS = {"derive": cmd_derive}
+COMMANDS = {"derive": cmd_derive, "simulate": cmd_simulate, "shoot": cmd_shoot,
+            "optimize": cmd_optimize, "table1": cmd_table1}
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -162,12 +375,46 @@ def make_parser() -> argparse.ArgumentParser:
 
 
 def _extend_parser(add) -> None:
-    """Subcommands of the later stages (simulate, shoot, optimize, ...)."""
+    """Subcommands of the later stages."""
+
+    def integrator(p):
+        p.add_argument("--rtol", type=float, default=1e-10, help="integrator relative tolerance (default 1e-10)")
+        p.add_argument("--atol", type=float, default=1e-10, help="integrator absolute tolerance (default 1e-10)")
+        p.add_argument("--t-max", type=float, default=100.0, help="time horizon in s (default 100)")
+
+    p = add("simulate", "simulate one P-control motion")
+    p.add_argument("--order", help="start order, joints numbered from 1, e.g. 1,2 (default: 1..n)")
+    p.add_argument("--start", help="start values p, one per joint after the first, e.g. 1.011")
+    p.add_argument("--switch", help="switching values q^s, one per joint, e.g. 1.151,0.326")
+    p.add_argument("--plot", metavar="FILE", help="write q, qdot, R against t (PNG)")
+    integrator(p)
+
+    p = add("shoot", "solve F(q^s) = q^f (eq. 8) for the switching values")
+    p.add_argument("--order", help="start order, joints numbered from 1 (default: 1..n)")
+    p.add_argument("--start", help="start values p, one per joint after the first")
+    p.add_argument("--method", choices=["newton", "bisection"], default="newton")
+    p.add_argument("--tol", type=float, help="tolerance on |F - q^f| (newton: 1e-10; bisection: the task's eps)")
+    p.add_argument("--max-iterations", type=int, default=60)
+    p.add_argument("--plot", metavar="FILE", help="write the solved motion (PNG)")
+    integrator(p)
+
+    for name, text in (("optimize", "P0-control: search start orders and start values for minimum T"),
+                       ("table1", "the paper's Table 1 recomputed beside its values, plus the P0 optimum")):
+        p = add(name, text, model=(name == "optimize"))
+        if name == "optimize":
+            p.add_argument("--orders", nargs="+", metavar="ORDER", help="orders to search, e.g. 1,2 2,1")
+            p.add_argument("--plot", metavar="DIR", help="write figures of the optimum and of T against p")
+            p.add_argument("--workers", type=int, default=1, help="parallel processes over orders")
+            p.add_argument("--scan-points", type=int, default=21, help="start values scanned per coordinate")
+            p.add_argument("--tol", type=float, help="shooting tolerance on |F - q^f| (default 1e-10)")
+            integrator(p)
+        p.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
+
     try:
-        from . import cli_stages
-    except ImportError:  # pragma: no cover
+        from . import cli_extra
+    except ImportError:
         return
-    cli_stages.add_commands(add, COMMANDS)
+    cli_extra.add_commands(add, COMMANDS)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,289 @@
+"""Shooting: solve F(q^s) = q^f (eq. 8) for the switching values of one P-control.
+
+Two methods, both making one compiled simulation per evaluation of F:
+
+- ``bisection``: the paper's CORRECTION loop (Fig. 2). Each moving joint i keeps a bracket
+  of its switching value inside its travel [q_i^0, q_i^f]; every iteration simulates the
+  current midpoints and halves each bracket whose F_i misses q_i^f by more than eps_i:
+  an overshoot (F_i past q_i^f) moves the upper end down, a shortfall moves the lower end
+  up. It stops when all F_i are inside (q_i^f - eps_i, q_i^f + eps_i) (condition 9). The
+  coupling between joints can move a root out of its bracket after others change; a
+  bracket that collapses without convergence is reopened to the whole travel.
+- ``newton``: damped Newton on the normalised switching values x_i = (q_i^s - q_i^0) /
+  (q_i^f - q_i^0) in [0, 1] with a forward-difference Jacobian of the compiled simulator,
+  a backtracking line search on max|F - q^f|, projection onto [0, 1], and a bisection step
+  on any joint whose Newton step would leave its travel. Converges to ``tol`` (1e-10 by
+  default).
+
+Joint indices are 0-based here.
+"""
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .errors import ShootingError
+from .simulate import STATUS_CODES, PControl, SimulateConfig, SimulationResult, SimulationStatus, Simulator
+
+FD_STEP = 1e-7  # forward-difference step in normalised switching values
+MAX_BACKTRACKS = 30
+
+
+class ShootingStatus(enum.Enum):
+    """Outcome of a shooting solve; the value is the fix-it message."""
+
+    CONVERGED = "F(q^s) = q^f solved to the tolerance"
+    NO_CONVERGENCE = "no convergence within max_iterations; raise max_iterations or loosen tol"
+    SIMULATION_FAILED = "the simulation fails at every trial point (see simulation status)"
+    STALLED = "the residual stopped decreasing before reaching the tolerance (no P-control with this order and start values?)"
+
+
+@dataclass(frozen=True)
+class ShootConfig:
+    """Shooting settings.
+
+    ``tol``: Newton's tolerance on max|F_i - q_i^f| (rad or m); ``None`` for bisection means
+    the task's eps (eq. 9). ``simulate`` is the integrator configuration.
+    """
+
+    method: str = "newton"
+    tol: float | None = 1e-10
+    max_iterations: int = 60
+    simulate: SimulateConfig = SimulateConfig()
+
+
+@dataclass(frozen=True)
+class ShootingResult:
+    """Switching values q^s that solve eq. (8) for a fixed order and start values."""
+
+    status: ShootingStatus
+    message: str
+    method: str
+    order: tuple[int, ...]
+    start_values: tuple[float, ...]
+    switch_values: np.ndarray
+    final: np.ndarray
+    residual: np.ndarray
+    T: float
+    iterations: int
+    simulations: int
+    seconds: float
+    simulation: SimulationResult | None
+
+    @property
+    def success(self) -> bool:
+        return self.status is ShootingStatus.CONVERGED
+
+    @property
+    def max_residual(self) -> float:
+        return float(np.max(np.abs(self.residual))) if self.residual.size else 0.0
+
+    @property
+    def control(self) -> PControl:
+        return PControl(self.order, self.start_values, tuple(float(v) for v in self.switch_values))
+
+
+class _Problem:
+    """F(x) - q^f in normalised coordinates over the moving joints; counts simulations."""
+
+    ACCEPTABLE = {STATUS_CODES.index(SimulationStatus.SUCCESS),
+                  STATUS_CODES.index(SimulationStatus.HOLDING_INFEASIBLE)}
+
+    def __init__(self, sim: Simulator, order, start_values):
+        model = sim.model
+        self.sim, self.order, self.start_values = sim, tuple(order), tuple(start_values)
+        self.q0 = np.asarray(model.task.start, float)
+        self.qf = np.asarray(model.task.target, float)
+        self.moving = np.array(sorted(self.order), dtype=int)
+        self.travel = (self.qf - self.q0)[self.moving]
+        self.switch = self.q0.copy()
+        self.simulations = 0
+        self.last_status = 0
+
+    def switch_values(self, x: np.ndarray) -> np.ndarray:
+        s = self.q0.copy()
+        s[self.moving] = self.q0[self.moving] + x * self.travel
+        s[self.moving] = np.where(x >= 1.0, self.qf[self.moving], s[self.moving])
+        return s
+
+    def residual(self, x: np.ndarray) -> np.ndarray | None:
+        """(F - q^f)/travel on the moving joints, or None if the simulation failed."""
+        self.simulations += 1
+        status, F, _T = self.sim.final(self.order, self.start_values, self.switch_values(x))
+        self.last_status = status
+        if status not in self.ACCEPTABLE or not np.all(np.isfinite(F)):
+            return None
+        return (F[self.moving] - self.qf[self.moving]) / self.travel
+
+
+def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
+    """Constant-inertia guess: the fraction of the travel spent accelerating, |R^d|/(|R^a|+|R^d|)."""
+    signs = np.sign(np.asarray(model.task.target) - np.asarray(model.task.start))[moving]
+    up, lo = np.asarray(model.bounds.upper)[moving], np.asarray(model.bounds.lower)[moving]
+    accel = np.where(signs > 0, np.abs(up), np.abs(lo))
+    decel = np.where(signs > 0, np.abs(lo), np.abs(up))
+    return decel / (accel + decel)
+
+
+def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
+    """Damped, projected Newton; returns (x, r, iterations, status)."""
+    r = p.residual(x)
+    trials = 0
+    while r is None and trials < 20:  # find a point where the simulation succeeds
+        trials += 1
+        x = 0.5 * (x + initial_switch_fraction(p.sim.model, p.moving)) if trials < 3 else np.clip(
+            np.random.default_rng(trials).uniform(0.05, 0.95, x.size), 0, 1)
+        r = p.residual(x)
+    if r is None:
+        return x, None, 0, ShootingStatus.SIMULATION_FAILED
+    for iteration in range(1, max_iterations + 1):
+        if np.all(np.abs(r) <= tol):
+            return x, r, iteration - 1, ShootingStatus.CONVERGED
+        J = np.empty((x.size, x.size))
+        for j in range(x.size):
+            h = FD_STEP if x[j] + FD_STEP <= 1.0 else -FD_STEP
+            xh = x.copy()
+            xh[j] += h
+            rh = p.residual(xh)
+            if rh is None:
+                h, xh = -h, x.copy()
+                xh[j] += h
+                rh = p.residual(xh)
+            J[:, j] = (rh - r) / h if rh is not None else 0.0
+        try:
+            dx = -np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            dx = -r  # F_i increases with q_i^s: fall back to a diagonal step
+        if not np.all(np.isfinite(dx)):
+            dx = -r
+        norm = np.max(np.abs(r) / tol)
+        alpha = 1.0
+        for _ in range(MAX_BACKTRACKS):
+            x_new = np.clip(x + alpha * dx, 0.0, 1.0)
+            r_new = p.residual(x_new)
+            if r_new is not None and np.max(np.abs(r_new) / tol) < norm:
+                break
+            alpha *= 0.5
+        else:
+            return x, r, iteration, ShootingStatus.STALLED
+        x, r = x_new, r_new
+    if np.all(np.abs(r) <= tol):
+        return x, r, max_iterations, ShootingStatus.CONVERGED
+    return x, r, max_iterations, ShootingStatus.NO_CONVERGENCE
+
+
+def _bisection(p: _Problem, tol: np.ndarray, max_iterations: int):
+    """The paper's CORRECTION loop (module docstring); returns (x, r, iterations, status)."""
+    lo, hi = np.zeros(p.moving.size), np.ones(p.moving.size)
+    x = 0.5 * (lo + hi)
+    r = None
+    for iteration in range(1, max_iterations + 1):
+        r = p.residual(x)
+        if r is None:  # the simulation failed: in practice a stall or no stop; shrink toward the middle
+            if p.last_status == STATUS_CODES.index(SimulationStatus.STALL):
+                return x, None, iteration, ShootingStatus.SIMULATION_FAILED
+            hi = np.maximum(lo, x - 0.25 * (hi - lo))
+            x = 0.5 * (lo + hi)
+            continue
+        miss = np.abs(r) > tol
+        if not miss.any():
+            return x, r, iteration, ShootingStatus.CONVERGED
+        over = miss & (r > 0)
+        under = miss & (r < 0)
+        hi = np.where(over, x, hi)
+        lo = np.where(under, x, lo)
+        collapsed = miss & (hi - lo < 1e-14)
+        lo, hi = np.where(collapsed, 0.0, lo), np.where(collapsed, 1.0, hi)
+        x = np.where(miss, 0.5 * (lo + hi), x)
+    return x, r, max_iterations, ShootingStatus.NO_CONVERGENCE
+
+
+METHODS = {"newton": _newton, "bisection": _bisection}
+
+
+def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
+          simulator: Simulator | None = None, initial: np.ndarray | None = None,
+          full_result: bool = True) -> ShootingResult:
+    """Solve eq. (8) for the switching values of the P-control (``order``, ``start_values``).
+
+    Parameters
+    ----------
+    compiled : CompiledModel
+        The model (its task gives q^0, q^f and eps).
+    order : sequence of int
+        0-based start order of the moving joints.
+    start_values : sequence of float
+        p, ``len(order) - 1`` values (units of the previous joint in the order).
+    config : ShootConfig
+        Method (``newton`` | ``bisection``), tolerance, iteration limit, integrator settings.
+    simulator : Simulator, optional
+        Reuse an existing simulator (hot loops).
+    initial : ndarray, shape (n,), optional
+        Starting switching values (warm start, Newton only).
+    full_result : bool
+        Also simulate the solution once more with events (``simulation`` field).
+
+    Raises
+    ------
+    ShootingError
+        Bad order or start values (one-line message).
+    """
+    if config.method not in METHODS:
+        raise ShootingError(f"`method` {config.method!r} is unknown (choose from {', '.join(METHODS)})")
+    t0 = time.perf_counter()
+    sim = simulator or Simulator(compiled, config.simulate)
+    model = sim.model
+    _validate(model, order, start_values)
+    p = _Problem(sim, order, start_values)
+    if config.method == "bisection" or config.tol is None:
+        tol_abs = np.asarray(model.task.tolerance, float)[p.moving]
+    else:
+        tol_abs = np.full(p.moving.size, config.tol)
+    tol = tol_abs / np.abs(p.travel)
+    if p.moving.size == 0:
+        x, r, iterations, status = np.zeros(0), np.zeros(0), 0, ShootingStatus.CONVERGED
+    elif config.method == "bisection":
+        x, r, iterations, status = _bisection(p, tol, config.max_iterations)
+    else:
+        if initial is not None:
+            x0 = np.clip((np.asarray(initial, float)[p.moving] - p.q0[p.moving]) / p.travel, 0.0, 1.0)
+        else:
+            x0 = initial_switch_fraction(model, p.moving)
+        x, r, iterations, status = _newton(p, x0, tol, config.max_iterations)
+    switch = p.switch_values(x)
+    simulation = None
+    if full_result:
+        simulation = sim.run(PControl(tuple(order), tuple(start_values), tuple(float(v) for v in switch)))
+        p.simulations += 1
+        final, T = simulation.final, simulation.T
+    else:
+        code, F, T = sim.final(order, start_values, switch)
+        p.simulations += 1
+        final = F.copy()
+    residual = final - p.qf
+    message = status.value
+    if simulation is not None and not simulation.success:
+        message += f"; simulation: {simulation.status.name}: {simulation.message}"
+    return ShootingResult(status=status, message=message, method=config.method, order=tuple(order),
+                          start_values=tuple(float(v) for v in start_values), switch_values=switch,
+                          final=final, residual=residual, T=float(T), iterations=iterations,
+                          simulations=p.simulations, seconds=time.perf_counter() - t0, simulation=simulation)
+
+
+def _validate(model, order, start_values) -> None:
+    q0, qf = np.asarray(model.task.start, float), np.asarray(model.task.target, float)
+    moving = sorted(int(i) for i in np.flatnonzero(qf != q0))
+    if sorted(int(k) for k in order) != moving:
+        raise ShootingError(f"`order` {tuple(int(k) + 1 for k in order)} must be a permutation of the moving "
+                            f"joints {tuple(k + 1 for k in moving)} (joints numbered from 1)")
+    if len(start_values) != max(len(order) - 1, 0):
+        raise ShootingError(f"`start` has {len(start_values)} values, expected {max(len(order) - 1, 0)} "
+                            "(one per joint after the first in the order)")
+    for k, value in enumerate(start_values):
+        joint = int(order[k])
+        lo, hi = sorted((q0[joint], qf[joint]))
+        if not np.isfinite(value) or not lo <= value <= hi:
+            raise ShootingError(f"`start[{k + 1}]` = {value} must lie in the travel [{lo}, {hi}] of joint {joint + 1}")
