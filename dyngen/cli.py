@@ -349,10 +349,88 @@ def _table1_csv(table, path: Path) -> None:
                         f"{r.ours.T:.12g}", f"{r.T_rel_diff:.6g}"])
 
 
+# ---------------------------------------------------------------------- crosscheck, bench
+
+def cmd_crosscheck(args) -> int:
+    from . import report
+    from .crosscheck import CrosscheckConfig, crosscheck, plot_crosscheck
+    from .simulate import Simulator
+    from .synthesize import synthesize
+
+    compiled = build(args.model)
+    model = compiled.model
+    synthesis = synthesize(compiled, config=_synthesis_config(args, compiled))
+    best = synthesis.best
+    p0 = best.shooting.control if best else None
+    p0_result = best.shooting.simulation if best else None
+    config = CrosscheckConfig(intervals=args.intervals)
+    rep = crosscheck(model, compiled.functions, p0, p0_result, config=config)
+    figures = []
+    if args.plot:
+        traj = None
+        if best is not None:
+            traj = report.sample(Simulator(compiled), p0, best.T).trajectory
+        units = [(u, f"{u}/s", f) for u, f in (report._unit(model, i) for i in range(model.n))]
+        path = Path(args.plot) / f"{model.name}_crosscheck.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        plot_crosscheck(rep, traj, str(path), units=units)
+        figures.append(path)
+    doc = rep.to_dict()
+    doc["synthesis_seconds"] = synthesis.seconds
+    if args.json:
+        doc["figures"] = [str(f) for f in figures]
+        emit_json(doc)
+    else:
+        _print_crosscheck(rep, synthesis)
+        for f in figures:
+            print(f"figure: {f}")
+    ok = rep.free is not None and rep.free.success and (rep.fixed is None or rep.fixed.success)
+    return 0 if ok else EXIT_FAILED
+
+
+def _print_crosscheck(rep, synthesis) -> None:
+    def line(label, res):
+        if res is None:
+            return f"{label:<34} -"
+        T = f"{res.T:.9f} s" if res.T is not None else "no result"
+        return (f"{label:<34} {T:>16}  IPOPT {res.status}, {res.iterations} iterations, "
+                f"{res.solve_time:.3f} s")
+
+    T_sh = f"{rep.T_shooting:.9f} s" if rep.T_shooting is not None else "-"
+    print(f"{'T by shooting (P0-control)':<34} {T_sh:>16}  synthesis {synthesis.seconds * 1e3:.1f} ms")
+    print(line("T by fixed-structure NLP", rep.fixed))
+    if rep.fixed_start is not None:
+        print(line("  same, start values fixed", rep.fixed_start))
+    print(line("T of the free time-optimal NLP", rep.free))
+    if rep.fixed_reason:
+        print(f"fixed-structure NLP: null ({rep.fixed_reason})")
+    if rep.rel_diff_fixed is not None:
+        print(f"fixed NLP - shooting: {rep.rel_diff_fixed:+.2e} (relative)")
+    if rep.gap_free_percent is not None:
+        print(f"P0 - free optimum gap: {rep.gap_free_percent:.3f} % of T_P0")
+    for c in rep.control_switches:
+        d = c.to_dict()
+        times = ", ".join(f"{t:.4f}" for t in d.get("switch_times", []))
+        kind = "bang-bang" if d.get("bang_bang") else "not bang-bang (interior arcs)"
+        print(f"  free optimum R{d.get('joint')}: {d.get('sign_changes')} sign change(s) at t = [{times}] s, {kind}")
+
+
+def cmd_bench(args) -> int:
+    try:
+        from benchmarks.suite import main as bench_main
+    except ImportError as exc:
+        raise CliError(f"the benchmark suite is not installed ({exc})") from None
+    argv = ["--output", args.output] + (["--quick"] if args.quick else [])
+    if args.select:
+        argv += ["--select", args.select]
+    return bench_main(argv)
+
+
 # --------------------------------------------------------------------------------- parser
 
 COMMANDS = {"derive": cmd_derive, "simulate": cmd_simulate, "shoot": cmd_shoot,
-            "optimize": cmd_optimize, "table1": cmd_table1}
+            "optimize": cmd_optimize, "table1": cmd_table1,
+            "crosscheck": cmd_crosscheck, "bench": cmd_bench}
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -410,11 +488,19 @@ def _extend_parser(add) -> None:
             integrator(p)
         p.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
 
-    try:
-        from . import cli_extra
-    except ImportError:
-        return
-    cli_extra.add_commands(add, COMMANDS)
+    p = add("crosscheck", "cross-check the P0-control by direct optimization (CasADi + IPOPT)")
+    p.add_argument("--orders", nargs="+", metavar="ORDER", help="orders searched by the synthesis")
+    p.add_argument("--intervals", type=int, default=200, help="control intervals of the free NLP (default 200)")
+    p.add_argument("--plot", metavar="DIR", help="overlay the three motions (PNG)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--scan-points", type=int, default=21)
+    p.add_argument("--tol", type=float)
+    integrator(p)
+
+    p = add("bench", "run the benchmark suite", model=False)
+    p.add_argument("--quick", action="store_true", help="a short run (under a minute)")
+    p.add_argument("--output", default="bench-report", metavar="DIR", help="report directory")
+    p.add_argument("--select", metavar="REGEX", help="only benchmarks whose name matches")
 
 
 def main(argv: list[str] | None = None) -> int:
