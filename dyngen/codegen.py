@@ -17,7 +17,7 @@ from pathlib import Path
 import casadi as ca
 import sympy as sp
 
-from ._templating import TEMPLATE_DIR, output_name, render_template
+from ._templating import output_name, render_template
 from .derive import EquationsOfMotion
 from .errors import CodegenError
 from .functions import ModelFunctions, build_functions
@@ -157,7 +157,7 @@ def generate(eom: EquationsOfMotion, functions: ModelFunctions) -> GeneratedSour
         for suffix in (".c", ".h"):
             files[stem + suffix] = (Path(tmp) / (stem + suffix)).read_text()
     context = _template_context(eom, functions)
-    for template in [t for t in TEMPLATES if (TEMPLATE_DIR / t).exists()]:  # TEMP until psim lands
+    for template in TEMPLATES:
         files[output_name(template, name)] = render_template(template, context)
     files["manifest.json"] = json.dumps(_manifest(eom, functions), indent=2, sort_keys=True) + "\n"
     return GeneratedSources(name=name, files=files, casadi_version=ca.__version__,

@@ -1,0 +1,365 @@
+"""Reference P-control simulator in pure Python (scipy ``solve_ivp``, DOP853).
+
+The same semantics as the compiled simulator (DESIGN.md section 2, :mod:`dyngen.simulate`),
+written for clarity, not speed: every segment between two events is one ``solve_ivp`` call
+with terminal events, restarted from the located state with the new modes. It is the
+baseline of the tests and benchmarks and the fallback when no C compiler exists.
+Joint indices are 0-based.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+from .simulate import (Event, PControl, SimulationResult, SimulationStatus, Trajectory,
+                       validate_control)
+
+HeldDynamics = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                        tuple[np.ndarray, np.ndarray, float]]
+WAITING, REGIME_I, REGIME_II, STOPPED = range(4)
+
+
+class _Abort(Exception):
+    """Raised inside the right-hand side to end the simulation with a status."""
+
+    def __init__(self, status: SimulationStatus):
+        super().__init__(status.name)
+        self.status = status
+
+
+def lambdify_held_dynamics(M_sym: sp.Matrix, N_sym: sp.Matrix, q_syms: Sequence[sp.Symbol],
+                           u_syms: Sequence[sp.Symbol],
+                           parameters: dict[sp.Symbol, float] | None = None) -> HeldDynamics:
+    """Held dynamics from sympy M(q), N(q, qdot) via ``sympy.lambdify`` and numpy.
+
+    Parameters
+    ----------
+    M_sym, N_sym : sympy.Matrix
+        Mass matrix (n, n) and bias (n,) of M qddot + N = R.
+    q_syms, u_syms : sequence of sympy.Symbol
+        Coordinate and velocity symbols.
+    parameters : dict, optional
+        Parameter values substituted before lambdifying.
+
+    Returns
+    -------
+    callable
+        ``(q, qdot, R, moving) -> (qddot, R_full, pivot)`` as the CasADi ``held_dynamics``.
+    """
+    subs = parameters or {}
+    M_fun = sp.lambdify([*q_syms], sp.Matrix(M_sym).xreplace(subs), "numpy")
+    N_fun = sp.lambdify([*q_syms, *u_syms], sp.Matrix(N_sym).xreplace(subs), "numpy")
+
+    def held_dynamics(q, qdot, R, moving):
+        M = np.asarray(M_fun(*q), dtype=float)
+        N = np.asarray(N_fun(*q, *qdot), dtype=float).ravel()
+        return _solve_held(M, N, np.asarray(R, float), np.asarray(moving, float))
+
+    return held_dynamics
+
+
+def _solve_held(M: np.ndarray, N: np.ndarray, R: np.ndarray, moving: np.ndarray):
+    m = moving != 0.0
+    qddot = np.zeros(len(N))
+    pivot = 1.0 if not m.all() else np.inf
+    if m.any():
+        try:
+            L = np.linalg.cholesky(M[np.ix_(m, m)])
+        except np.linalg.LinAlgError:
+            return qddot, np.full(len(N), np.nan), -1.0
+        pivot = min(pivot, float(np.min(np.diag(L) ** 2)))
+        qddot[m] = np.linalg.solve(M[np.ix_(m, m)], (R - N)[m])
+    R_full = np.where(m, R, M @ qddot + N)
+    return qddot, R_full, pivot
+
+
+def casadi_held_dynamics(function: Any) -> HeldDynamics:
+    """Wrap a CasADi ``held_dynamics`` Function as a numpy callable (slow: ~10 us a call)."""
+
+    def held_dynamics(q, qdot, R, moving):
+        qddot, R_full, pivot = function(q, qdot, R, moving)
+        return (np.asarray(qddot).ravel(), np.asarray(R_full).ravel(), float(pivot))
+
+    return held_dynamics
+
+
+@dataclass
+class _State:
+    """Mutable simulation state: modes, next joint to start, outputs so far."""
+
+    model: Any
+    control: PControl
+    sign: np.ndarray
+    mode: list[int]
+    k_next: int = 0
+    final: np.ndarray = None
+    t_stop: np.ndarray = None
+    events: list[Event] = field(default_factory=list)
+    just_started: list[int] = field(default_factory=list)
+    hmin: np.ndarray = None
+    hmax: np.ndarray = None
+    last_R: np.ndarray = None
+
+    def forces(self) -> tuple[np.ndarray, np.ndarray]:
+        """Commanded R and moving mask for the current modes."""
+        up, lo = np.asarray(self.model.bounds.upper), np.asarray(self.model.bounds.lower)
+        mode = np.asarray(self.mode)
+        toward = np.where(self.sign > 0, up, lo)
+        away = np.where(self.sign > 0, lo, up)
+        R = np.where(mode == REGIME_I, toward, np.where(mode == REGIME_II, away, 0.0))
+        return R, ((mode == REGIME_I) | (mode == REGIME_II)).astype(float)
+
+    def record(self, joint: int, kind: str, t: float, y: np.ndarray) -> None:
+        n = len(self.sign)
+        self.events.append(Event(joint, kind, float(t), y[:n].copy(), y[n:].copy()))
+
+    def stop(self, i: int, t: float, y: np.ndarray) -> None:
+        y[len(self.sign) + i] = 0.0
+        self.mode[i] = STOPPED
+        self.final[i], self.t_stop[i] = y[i], t
+        self.record(i, "stop", t, y)
+
+    def start(self, j: int, t: float, y: np.ndarray) -> None:
+        self.mode[j] = REGIME_I
+        self.k_next += 1
+        self.record(j, "start", t, y)
+        if self.sign[j] * (y[j] - self.control.switch_values[j]) >= 0.0:
+            self.record(j, "switch", t, y)  # regime II from rest: an immediate stop
+            self.stop(j, t, y)
+        else:
+            self.just_started.append(j)
+
+    def start_due(self, y: np.ndarray) -> bool:
+        order, k = self.control.order, self.k_next
+        if k >= len(order):
+            return False
+        if k == 0:
+            return True
+        p = order[k - 1]
+        v = self.control.start_values[k - 1]
+        return self.mode[p] == STOPPED or (
+            v != self.model.task.target[p] and self.sign[p] * (y[p] - v) >= 0.0)
+
+    def done(self) -> bool:
+        return self.k_next >= len(self.control.order) and all(
+            m not in (REGIME_I, REGIME_II) for m in self.mode)
+
+
+def _instant(st: _State, t: float, y: np.ndarray, dyn: HeldDynamics) -> SimulationStatus | None:
+    """Fire every event whose condition holds at (t, y); check start accelerations."""
+    n, sw = len(st.sign), st.control.switch_values
+    changed = True
+    while changed:
+        changed = False
+        if st.start_due(y):
+            st.start(st.control.order[st.k_next], t, y)
+            changed = True
+        for i in range(n):
+            if (st.mode[i] == REGIME_I and i not in st.just_started
+                    and st.sign[i] * (y[i] - sw[i]) >= 0.0):
+                st.mode[i] = REGIME_II
+                st.record(i, "switch", t, y)
+                changed = True
+            if st.mode[i] == REGIME_II and st.sign[i] * y[n + i] <= 0.0:
+                st.stop(i, t, y)
+                changed = True
+    qddot = _track(st, dyn, y)
+    started, st.just_started = st.just_started, []
+    if any(not st.sign[j] * qddot[j] > 0.0 for j in started):
+        return SimulationStatus.STALL
+    return None
+
+
+def _track(st: _State, dyn: HeldDynamics, y: np.ndarray) -> np.ndarray:
+    """Evaluate the dynamics at y, update the holding-force extremes, return qddot."""
+    n = len(st.sign)
+    R, moving = st.forces()
+    qddot, R_full, pivot = dyn(y[:n], y[n:], R, moving)
+    if not pivot > 0.0:
+        raise _Abort(SimulationStatus.SINGULAR_MASS_MATRIX)
+    held = moving == 0.0
+    st.hmin[held] = np.minimum(st.hmin[held], R_full[held])
+    st.hmax[held] = np.maximum(st.hmax[held], R_full[held])
+    return qddot
+
+
+def _event_functions(st: _State) -> list[tuple[Callable, str, int]]:
+    """(g, kind, joint) of the active events; each happens when g crosses 0 upward."""
+    n, c, s = len(st.sign), st.control, st.sign
+    evs = []
+    if 0 < st.k_next < len(c.order) and st.mode[c.order[st.k_next - 1]] in (REGIME_I, REGIME_II):
+        p, v = c.order[st.k_next - 1], c.start_values[st.k_next - 1]
+        if v != st.model.task.target[p]:  # p = q^f of the previous joint: start at its stop
+            evs.append((lambda t, y, p=p, v=v: s[p] * (y[p] - v), "start", c.order[st.k_next]))
+    limits = st.model.limits
+    for i in range(n):
+        if st.mode[i] == REGIME_I:
+            v = c.switch_values[i]
+            evs.append((lambda t, y, i=i, v=v: s[i] * (y[i] - v), "switch", i))
+            evs.append((lambda t, y, i=i: -s[i] * y[n + i], "stall", i))
+        elif st.mode[i] == REGIME_II:
+            evs.append((lambda t, y, i=i: -s[i] * y[n + i], "stop", i))
+        if st.mode[i] in (REGIME_I, REGIME_II) and limits is not None:
+            lo, hi = limits.lower[i], limits.upper[i]
+            evs.append((lambda t, y, i=i, lo=lo: lo - y[i], "limit", i))
+            evs.append((lambda t, y, i=i, hi=hi: y[i] - hi, "limit", i))
+    for g, _, _ in evs:
+        g.terminal, g.direction = True, 1.0
+    return evs
+
+
+def _segment(st: _State, dyn: HeldDynamics, t: float, y: np.ndarray, opts: dict):
+    """Integrate from (t, y) to the next event; returns (solution, fired events)."""
+    n = len(st.sign)
+    R, moving = st.forces()
+
+    def rhs(_t, x):
+        qddot, _, pivot = dyn(x[:n], x[n:], R, moving)
+        if not pivot > 0.0:
+            raise _Abort(SimulationStatus.SINGULAR_MASS_MATRIX)
+        if not np.all(np.isfinite(qddot)):
+            raise _Abort(SimulationStatus.NON_FINITE)
+        return np.concatenate([np.where(moving != 0.0, x[n:], 0.0), qddot])
+
+    evs = _event_functions(st)
+    sol = solve_ivp(rhs, (t, opts["t_max"]), y, method="DOP853", rtol=opts["rtol"],
+                    atol=opts["atol"], events=[g for g, _, _ in evs] or None,
+                    dense_output=opts["dense"])
+    fired = [(kind, joint) for (g, kind, joint), te in zip(evs, sol.t_events or [])
+             if len(te)] if sol.status == 1 else []
+    return sol, fired
+
+
+def reference_simulate(held_dynamics: HeldDynamics, model: Any, control: PControl, *,
+                       rtol: float = 1e-12, atol: float = 1e-12, t_max: float = 100.0,
+                       sample_times: np.ndarray | None = None) -> SimulationResult:
+    """Simulate one P-control motion with scipy (same semantics as :func:`dyngen.simulate.simulate`).
+
+    Parameters
+    ----------
+    held_dynamics : callable
+        ``(q, qdot, R, moving) -> (qddot, R_full, pivot)``, e.g. from
+        :func:`lambdify_held_dynamics` or :func:`casadi_held_dynamics`.
+    model : ManipulatorModel
+        Bounds, task and optional limits.
+    control : PControl
+        Order, start values, switching values (0-based joints).
+    rtol, atol : float
+        DOP853 tolerances.
+    t_max : float
+        Time horizon (s).
+    sample_times : ndarray, shape (m,), optional
+        Nondecreasing times (s) at which q, qdot and R are sampled.
+
+    Returns
+    -------
+    SimulationResult
+        ``rejected`` is 0 (scipy does not report it).
+    """
+    validate_control(model, control)
+    n = model.n
+    q0 = np.asarray(model.task.start, float)
+    st = _State(model, control, np.asarray(model.task.signs, float), [STOPPED] * n,
+                final=q0.copy(), t_stop=np.zeros(n), hmin=np.full(n, np.inf),
+                hmax=np.full(n, -np.inf))
+    for j in control.order:
+        st.mode[j] = WAITING
+    ts = None if sample_times is None else np.asarray(sample_times, float)
+    samples = [] if ts is not None else None
+    opts = {"rtol": rtol, "atol": atol, "t_max": t_max, "dense": ts is not None}
+    t, y = 0.0, np.concatenate([q0, np.zeros(n)])
+    counts = {"steps": 0, "nfev": 0}
+    try:
+        status = _run(st, held_dynamics, t, y, opts, counts, ts, samples)
+    except _Abort as abort:
+        status = abort.status
+    return _result(st, status, counts, ts, samples)
+
+
+def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
+    status = _instant(st, t, y, dyn)
+    while status is None:
+        if st.done():
+            R, moving = st.forces()
+            st.last_R = dyn(y[:len(st.sign)], y[len(st.sign):], R, moving)[1]
+            return SimulationStatus.SUCCESS
+        sol, fired = _segment(st, dyn, t, y, opts)
+        counts["steps"] += len(sol.t) - 1
+        counts["nfev"] += sol.nfev
+        for k in range(1, len(sol.t)):
+            _track(st, dyn, sol.y[:, k])
+        if samples is not None:
+            _sample(st, dyn, sol, ts, samples, sol.t[-1])
+        t, y = float(sol.t[-1]), sol.y[:, -1].copy()
+        if sol.status != 1:
+            _end(st, t, y)
+            return SimulationStatus.NO_STOP if sol.status == 0 else SimulationStatus.NON_FINITE
+        for kind, joint in fired:
+            if kind in ("stall", "limit"):
+                _end(st, t, y)
+                return SimulationStatus.STALL if kind == "stall" else SimulationStatus.LIMIT_VIOLATED
+            if kind == "start":
+                st.start(joint, t, y)
+            elif kind == "switch":
+                st.mode[joint] = REGIME_II
+                st.record(joint, "switch", t, y)
+            else:
+                st.stop(joint, t, y)
+        status = _instant(st, t, y, dyn)
+    _end(st, t, y)
+    return status
+
+
+def _end(st: _State, t: float, y: np.ndarray) -> None:
+    """After a failure: joints that did not stop report their state at time t."""
+    for i, m in enumerate(st.mode):
+        if m != STOPPED:
+            st.final[i], st.t_stop[i] = y[i], t
+
+
+def _sample(st, dyn, sol, ts, samples, t1) -> None:
+    n = len(st.sign)
+    R, moving = st.forces()
+    done = len(samples)
+    for tk in ts[done:]:
+        if tk > t1:
+            break
+        x = sol.sol(tk)
+        _, R_full, _ = dyn(x[:n], x[n:], R, moving)
+        samples.append((x[:n], x[n:], R_full))
+
+
+def _result(st: _State, status: SimulationStatus, counts: dict, ts, samples) -> SimulationResult:
+    n = len(st.sign)
+    ok = status is SimulationStatus.SUCCESS
+    held = np.isfinite(st.hmin)
+    bounds = st.model.bounds
+    within = bool(np.all(~held | ((st.hmin >= np.asarray(bounds.lower))
+                                  & (st.hmax <= np.asarray(bounds.upper)))))
+    if ok and not within:
+        status = SimulationStatus.HOLDING_INFEASIBLE
+    moving = [i for i in range(n) if st.sign[i] != 0]
+    T = max((st.t_stop[i] for i in moving), default=0.0)
+    trajectory = None
+    if ts is not None:
+        trajectory = _trajectory(st, ts, samples, status)
+    hmax = np.where(held, np.maximum(np.abs(st.hmin), np.abs(st.hmax)), 0.0)
+    return SimulationResult(status=status, message=status.value, T=float(T), final=st.final.copy(),
+                            events=tuple(st.events), holding_max=hmax,
+                            holding_within_bounds=within, steps=counts["steps"], rejected=0,
+                            nfev=counts["nfev"], trajectory=trajectory)
+
+
+def _trajectory(st: _State, ts: np.ndarray, samples: list, status: SimulationStatus) -> Trajectory:
+    n, m = len(st.sign), len(ts)
+    q, qd, R = (np.full((m, n), np.nan) for _ in range(3))
+    for k, (a, b, c) in enumerate(samples):
+        q[k], qd[k], R[k] = a, b, c
+    if status in (SimulationStatus.SUCCESS, SimulationStatus.HOLDING_INFEASIBLE):
+        q[len(samples):], qd[len(samples):] = st.final, 0.0
+        R[len(samples):] = st.last_R
+    return Trajectory(ts.copy(), q, qd, R)
