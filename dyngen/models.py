@@ -58,20 +58,38 @@ def _serial(name: str, arm, upper, start, target, description: str) -> Manipulat
                       tolerance=[0.01] * n, source=f"built-in {name}", description=description)
 
 
+def planar_torque_bounds(arm, factor: float = 2.0, g: float = 9.81) -> list[float]:
+    """``factor`` x the largest static torque of each joint of a planar chain (arm stretched
+    horizontally), rounded up to 10 N m: every posture can be held, with margin to move."""
+    bounds = []
+    for i in range(len(arm.links)):
+        torque, reach = 0.0, 0.0
+        for link in arm.links[i:]:
+            torque += link.mass * g * (reach + link.a / 2)
+            reach += link.a
+        bounds.append(10.0 * math.ceil(factor * torque / 10.0))
+    return bounds
+
+
 def planar2r() -> ManipulatorModel:
-    """Two-link planar arm in a vertical plane under gravity (:func:`dyngen.arms.planar2r`)."""
+    """Two-link planar arm in a vertical plane under gravity (:func:`dyngen.arms.planar2r`):
+    from hanging straight down to link 1 horizontal with link 2 pointing up. Bounds 250 and
+    150 N m: 1.6 and 5 times the largest static torques (157, 29 N m); the elbow's margin is
+    what holds link 2 against the coupling torque while the shoulder accelerates (with
+    twice the static torques, 380/60 N m, no P-control exists for this task)."""
     from .arms import planar2r as arm
 
-    return _serial("planar2r", arm(), [120.0, 60.0], [-math.pi / 2, 0.0], [0.0, math.pi / 2],
+    return _serial("planar2r", arm(), [250.0, 150.0], [-math.pi / 2, 0.0], [0.0, math.pi / 2],
                    "Planar 2R arm under gravity, joint angles (rad)")
 
 
 def planar(n_links: int) -> ManipulatorModel:
-    """Planar N-link arm under gravity (:func:`dyngen.arms.planar_chain`), hanging start."""
+    """Planar N-link arm under gravity (:func:`dyngen.arms.planar_chain`), hanging start;
+    bounds of twice the largest static torque of each joint."""
     from .arms import planar_chain
 
     arm = planar_chain(n_links)
-    upper = [60.0 * (n_links - i) for i in range(n_links)]
+    upper = planar_torque_bounds(arm)
     start = [-math.pi / 2] + [0.0] * (n_links - 1)
     target = [-math.pi / 2 + 0.5] + [0.3] * (n_links - 1)
     return _serial(f"planar{n_links}", arm, upper, start, target,

@@ -2,13 +2,13 @@
 
 Two methods, both making one compiled simulation per evaluation of F:
 
-- ``bisection``: the paper's CORRECTION loop (Fig. 2). Each moving joint i keeps a bracket
-  of its switching value inside its travel [q_i^0, q_i^f]; every iteration simulates the
-  current midpoints and halves each bracket whose F_i misses q_i^f by more than eps_i:
-  an overshoot (F_i past q_i^f) moves the upper end down, a shortfall moves the lower end
-  up. It stops when all F_i are inside (q_i^f - eps_i, q_i^f + eps_i) (condition 9). The
-  coupling between joints can move a root out of its bracket after others change; a
-  bracket that collapses without convergence is reopened to the whole travel.
+- ``bisection``: the paper's CORRECTION loop (Fig. 2). The switching values are corrected
+  one joint at a time, in the start order: joint i's value is bisected inside its travel
+  [q_i^0, q_i^f], one simulation (MOVEMENT) per halving, with the other values kept, until
+  F_i is inside (q_i^f - eps_i, q_i^f + eps_i); an overshoot (F_i past q_i^f) moves the
+  upper end down, a shortfall moves the lower end up. Because the joints are coupled,
+  correcting one joint moves the others' F; the sweeps repeat until condition (9) holds
+  for every joint at once (a Gauss-Seidel iteration of one-dimensional bisections).
 - ``newton``: damped Newton on the normalised switching values x_i = (q_i^s - q_i^0) /
   (q_i^f - q_i^0) in [0, 1] with a forward-difference Jacobian of the compiled simulator,
   a backtracking line search on max|F - q^f|, projection onto [0, 1], and a bisection step
@@ -30,6 +30,10 @@ from .simulate import STATUS_CODES, PControl, SimulateConfig, SimulationResult, 
 
 FD_STEP = 1e-7  # forward-difference step in normalised switching values
 MAX_BACKTRACKS = 30
+MAX_HALVINGS = 60  # bisection halvings of one switching value (2^-60 of its travel)
+
+
+STALL_CODE = STATUS_CODES.index(SimulationStatus.STALL)
 
 
 class ShootingStatus(enum.Enum):
@@ -72,10 +76,16 @@ class ShootingResult:
     simulations: int
     seconds: float
     simulation: SimulationResult | None
+    simulation_status: SimulationStatus = SimulationStatus.SUCCESS
 
     @property
     def success(self) -> bool:
         return self.status is ShootingStatus.CONVERGED
+
+    @property
+    def feasible(self) -> bool:
+        """Converged and the motion is valid (no holding force outside its bounds)."""
+        return self.success and self.simulation_status is SimulationStatus.SUCCESS
 
     @property
     def max_residual(self) -> float:
@@ -176,28 +186,40 @@ def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
 
 
 def _bisection(p: _Problem, tol: np.ndarray, max_iterations: int):
-    """The paper's CORRECTION loop (module docstring); returns (x, r, iterations, status)."""
-    lo, hi = np.zeros(p.moving.size), np.ones(p.moving.size)
-    x = 0.5 * (lo + hi)
-    r = None
-    for iteration in range(1, max_iterations + 1):
-        r = p.residual(x)
-        if r is None:  # the simulation failed: in practice a stall or no stop; shrink toward the middle
-            if p.last_status == STATUS_CODES.index(SimulationStatus.STALL):
-                return x, None, iteration, ShootingStatus.SIMULATION_FAILED
-            hi = np.maximum(lo, x - 0.25 * (hi - lo))
-            x = 0.5 * (lo + hi)
-            continue
-        miss = np.abs(r) > tol
-        if not miss.any():
-            return x, r, iteration, ShootingStatus.CONVERGED
-        over = miss & (r > 0)
-        under = miss & (r < 0)
-        hi = np.where(over, x, hi)
-        lo = np.where(under, x, lo)
-        collapsed = miss & (hi - lo < 1e-14)
-        lo, hi = np.where(collapsed, 0.0, lo), np.where(collapsed, 1.0, hi)
-        x = np.where(miss, 0.5 * (lo + hi), x)
+    """The paper's CORRECTION loop (module docstring); returns (x, r, iterations, status).
+
+    ``max_iterations`` bounds the sweeps over the joints.
+    """
+    m = p.moving.size
+    x = initial_switch_fraction(p.sim.model, p.moving)
+    position = {int(j): k for k, j in enumerate(p.moving)}
+    sequence = [position[int(j)] for j in p.order]
+    r = p.residual(x)
+    if r is None and p.last_status == STALL_CODE:
+        return x, None, 0, ShootingStatus.SIMULATION_FAILED
+    for sweep in range(1, max_iterations + 1):
+        if r is not None and np.all(np.abs(r) <= tol):
+            return x, r, sweep - 1, ShootingStatus.CONVERGED
+        for i in sequence:
+            if r is not None and abs(r[i]) <= tol[i]:
+                continue
+            lo, hi = 0.0, 1.0
+            for _ in range(MAX_HALVINGS):
+                x[i] = 0.5 * (lo + hi)
+                r = p.residual(x)
+                if r is None:  # no stop or a failed motion: treat as an overshoot
+                    if p.last_status == STALL_CODE:
+                        return x, None, sweep, ShootingStatus.SIMULATION_FAILED
+                    hi = x[i]
+                    continue
+                if abs(r[i]) <= tol[i]:
+                    break
+                if r[i] > 0:
+                    hi = x[i]
+                else:
+                    lo = x[i]
+    if r is not None and np.all(np.abs(r) <= tol):
+        return x, r, max_iterations, ShootingStatus.CONVERGED
     return x, r, max_iterations, ShootingStatus.NO_CONVERGENCE
 
 
@@ -258,19 +280,21 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
     if full_result:
         simulation = sim.run(PControl(tuple(order), tuple(start_values), tuple(float(v) for v in switch)))
         p.simulations += 1
-        final, T = simulation.final, simulation.T
+        final, T, sim_status = simulation.final, simulation.T, simulation.status
     else:
         code, F, T = sim.final(order, start_values, switch)
         p.simulations += 1
         final = F.copy()
+        sim_status = STATUS_CODES[code] if 0 <= code < len(STATUS_CODES) else SimulationStatus.NON_FINITE
     residual = final - p.qf
     message = status.value
-    if simulation is not None and not simulation.success:
-        message += f"; simulation: {simulation.status.name}: {simulation.message}"
+    if sim_status is not SimulationStatus.SUCCESS:
+        message += f"; simulation: {sim_status.name}: {sim_status.value}"
     return ShootingResult(status=status, message=message, method=config.method, order=tuple(order),
                           start_values=tuple(float(v) for v in start_values), switch_values=switch,
                           final=final, residual=residual, T=float(T), iterations=iterations,
-                          simulations=p.simulations, seconds=time.perf_counter() - t0, simulation=simulation)
+                          simulations=p.simulations, seconds=time.perf_counter() - t0, simulation=simulation,
+                          simulation_status=sim_status)
 
 
 def _validate(model, order, start_values) -> None:

@@ -28,6 +28,7 @@ from scipy.optimize import brentq, minimize_scalar
 from .shoot import ShootConfig, ShootingResult, shoot
 from .simulate import SimulationStatus, Simulator
 
+INFEASIBLE_T = 1e6  # stand-in for T = inf inside the bounded scalar minimiser (s)
 CERTIFY_DELTA = 1e-6  # start-value offset (units of the previous joint) for the optimality check
 
 
@@ -102,7 +103,7 @@ class _OrderSearch:
         self.simulations = 0
 
     def solve(self, p: tuple[float, ...]) -> ShootingResult:
-        key = tuple(round(float(v), 15) for v in p)
+        key = tuple(min(max(float(v), lo), hi) for v, (lo, hi) in zip(p, map(sorted, self.ranges)))
         if key not in self.cache:
             warm = self._nearest(key)
             res = shoot(self.compiled, self.order, key, config=self.config.shoot, simulator=self.sim,
@@ -117,14 +118,15 @@ class _OrderSearch:
         return self.cache[key]
 
     def _nearest(self, key) -> ShootingResult | None:
-        good = [(k, r) for k, r in self.cache.items() if r.success]
+        good = [(k, r) for k, r in self.cache.items() if r.feasible]
         if not good:
             return None
         return min(good, key=lambda kr: sum((a - b) ** 2 for a, b in zip(kr[0], key)))[1]
 
     def T(self, p) -> float:
+        """T(p) (s); inf where no valid P-control exists (no convergence, holding force out of bounds)."""
         res = self.solve(tuple(p))
-        return res.T if res.success else math.inf
+        return res.T if res.feasible else math.inf
 
     def finish_times(self, p) -> np.ndarray:
         """t_i^f of every joint (s) at start values p (one extra simulation)."""
@@ -169,8 +171,8 @@ def _minimize_1d(search: _OrderSearch, p: list[float], i: int, tol: float) -> tu
                            f"(|t_{last_lo + 1}^f - t_{last_hi + 1}^f| = {abs(t[last_lo] - t[last_hi]):.1e} s)")
             except ValueError:
                 pass
-    res = minimize_scalar(lambda v: search.T(with_value(v)), bounds=(lo, hi), method="bounded",
-                          options={"xatol": tol})
+    res = minimize_scalar(lambda v: min(search.T(with_value(v)), INFEASIBLE_T), bounds=(lo, hi),
+                          method="bounded", options={"xatol": tol})
     v = float(res.x)
     if search.T(with_value(a)) <= search.T(with_value(v)):
         return a, "boundary minimum (simultaneous start)"
@@ -196,8 +198,8 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
         if max(abs(x - y) for x, y in zip(p, before)) < 10 * config.start_tol or len(p) == 1:
             break
     best = search.solve(tuple(p))
-    scan = tuple(sorted((k, r.T if r.success else math.inf) for k, r in search.cache.items()))
-    if not best.success:
+    scan = tuple(sorted((k, r.T if r.feasible else math.inf) for k, r in search.cache.items()))
+    if not best.feasible:
         return OrderResult(order=tuple(order), start_values=tuple(p), shooting=best, T=math.inf,
                            status="infeasible", message=f"no P-control found for this order: {best.message}",
                            certificate="", scan=scan, shoots=search.shoots, simulations=search.simulations,
@@ -214,20 +216,26 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
 
 def _certify(search: _OrderSearch, p: list[float], T: float) -> str:
     """Check T(p +- delta) >= T(p) on every coordinate inside the range."""
-    worst = math.inf
+    if not p:
+        return ""
+    worst, blocked = math.inf, 0
     for i in range(len(p)):
         lo, hi = sorted(search.ranges[i])
         for d in (-CERTIFY_DELTA, CERTIFY_DELTA):
             if lo <= p[i] + d <= hi:
                 trial = list(p)
                 trial[i] += d
-                worst = min(worst, search.T(trial) - T)
-    if not p:
-        return ""
+                value = search.T(trial)
+                blocked += value == math.inf
+                worst = min(worst, value - T)
     if worst == math.inf:
-        return "; no neighbour inside the range"
+        return "; no feasible neighbour: the optimum lies on the boundary of the feasible start values"
     verdict = "no neighbour is faster" if worst >= -1e-9 else f"a neighbour is faster by {-worst:.2e} s"
-    return f"; T(p +- {CERTIFY_DELTA:g}) - T(p) >= {worst:.2e} s: {verdict}"
+    text = f"; T(p +- {CERTIFY_DELTA:g}) - T(p) >= {worst:.2e} s: {verdict}"
+    if blocked:
+        text += (f" ({blocked} neighbour(s) infeasible: the optimum lies on the boundary of the feasible "
+                 "start values, e.g. a holding force at its bound)")
+    return text
 
 
 def _order_worker(args):

@@ -22,7 +22,8 @@ def test_fixed_structure_nlp_reproduces_synthesis(name, compiled_models):
     assert abs(report.fixed.T - best.T) / best.T < 1e-6, f"NLP {report.fixed.T} vs synthesis {best.T}"
     free = report.free
     assert free is not None and free.success, free.message
-    assert free.T <= best.T + 1e-6
+    # within the discretization error of the free NLP (estimated from N and N/2 intervals)
+    assert free.T <= best.T + max(1e-6, 2 * free.discretization_error), (free.T, free.discretization_error)
     traj = free.trajectory
     model = compiled.model
     np.testing.assert_allclose(traj.q[-1], model.task.target, atol=1e-6)

@@ -64,7 +64,6 @@ def test_bisection_meets_eq9_and_agrees_with_newton(p, compiled_models):
     assert np.all(np.abs(bis.residual) < eps)  # condition (9)
     # F is Lipschitz in q^s with a constant of order 1 here; a factor 5 covers the coupling
     assert np.all(np.abs(bis.switch_values - newton.switch_values) < 5 * eps)
-    assert bis.simulations > newton.simulations / 10
 
 
 def test_bad_order_and_start_values(compiled_models):

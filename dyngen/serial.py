@@ -1,0 +1,439 @@
+"""Equations of motion of a serial arm given by a Denavit-Hartenberg table.
+
+M(q) qddot + N(q, qdot) = R (eq. 1) is built by the recursive Newton-Euler algorithm
+(Luh, Walker & Paul 1980) run on sympy expressions, without simplify or expand, so that
+shared subexpressions stay shared and the work grows about linearly with the number of
+links per pass:
+
+.. code:: text
+
+    N          = RNEA(q, qdot, qddot = 0)   with gravity
+    M[:, j]    = RNEA(q, 0,    qddot = e_j) without gravity,  plus motor inertia on M[j, j]
+    T          = 1/2 qdot^T M qdot
+    V          = -sum_i m_i g . p_com_i(q)
+
+A second derivation, :func:`serial_arm_equations_lagrange`, forms the same equations in
+the classic closed form (link Jacobians, Lagrange's equations); it is meant for tests on
+small arms and grows much faster with the number of links.
+
+Kinematics
+----------
+Standard DH (``convention="standard"``): link frame i is placed from frame i-1 by
+
+.. code:: text
+
+    T_i = Rz(theta_i) Tz(d_i) Tx(a_i) Rx(alpha_i)
+
+and joint i moves about/along z_{i-1}. Modified DH (``convention="modified"``, Craig):
+the link's ``a``/``alpha`` are a_{i-1}/alpha_{i-1} and
+
+.. code:: text
+
+    T_i = Rx(alpha_{i-1}) Tx(a_{i-1}) Rz(theta_i) Tz(d_i)
+
+with joint i about/along z_i. The joint variable adds to ``theta`` (revolute) or ``d``
+(prismatic). Centres of mass and inertia tensors (about the centre of mass) are given in
+link frame i.
+
+Internally both conventions become one chain of *body frames* B_i whose z axis is joint
+i's axis: B_i = B_{i-1} Rx(alpha) Tx(a) Rz(theta_i) Tz(d_i), where (a, alpha) are link
+i-1's for standard DH (none for the first link) and link i's own for modified DH. For
+standard DH the inertial data are moved from link frame i = B_i Tx(a_i) Rx(alpha_i) into
+B_i.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import sympy as sp
+
+from .errors import ModelError
+from .model import SerialArm, SerialLink
+
+SNAP_TOL = 1e-12  # cos/sin of DH angles within this of 0 or +-1 become exact integers
+JOINT_KINDS = ("revolute", "prismatic")
+CONVENTIONS = ("standard", "modified")
+
+Vec = list  # a 3-vector of sympy expressions
+_ZERO = sp.Integer(0)
+_Z_AXIS = [sp.Integer(0), sp.Integer(0), sp.Integer(1)]
+
+
+@dataclass(frozen=True)
+class SerialEquations:
+    """M(q) qddot + N(q, qdot) = R of a serial arm, with its energies.
+
+    Attributes
+    ----------
+    mass_matrix : sympy.Matrix, shape (n, n)
+        M(q), symmetric, including the reflected motor inertias on the diagonal.
+    bias : sympy.Matrix, shape (n, 1)
+        N(q, qdot): Coriolis, centrifugal and gravity terms.
+    kinetic : sympy.Expr
+        T = 1/2 qdot^T M qdot.
+    potential : sympy.Expr
+        V = -sum_i m_i g . p_com_i (zero at the base origin).
+    """
+
+    mass_matrix: sp.Matrix
+    bias: sp.Matrix
+    kinetic: sp.Expr
+    potential: sp.Expr
+
+
+@dataclass(frozen=True)
+class _Body:
+    """One body of the internal chain: B_i = B_{i-1} Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
+
+    prismatic: bool
+    rot_c: np.ndarray  # Rx(alpha), exact where alpha is a multiple of pi/2
+    a: float
+    theta0: float
+    d0: float
+    mass: sp.Expr
+    com: Vec  # centre of mass in B_i
+    inertia: list  # 3x3 inertia about the com, in B_i
+    motor_inertia: sp.Expr
+
+
+@dataclass(frozen=True)
+class _Joint:
+    """Symbolic joint quantities shared by every Newton-Euler pass."""
+
+    body: _Body
+    cos: sp.Expr
+    sin: sp.Expr
+    offset: Vec  # origin of B_i from origin of B_{i-1}, in B_{i-1}
+
+    def to_child(self, v: Vec) -> Vec:
+        """Express a B_{i-1} vector in B_i: Rz(theta)^T Rx(alpha)^T v."""
+        x, y, z = _matvec(self.body.rot_c.T, v)
+        c, s = self.cos, self.sin
+        return [_mul(c, x) + _mul(s, y), _mul(c, y) - _mul(s, x), z]
+
+    def to_parent(self, v: Vec) -> Vec:
+        """Express a B_i vector in B_{i-1}: Rx(alpha) Rz(theta) v."""
+        x, y, z = v
+        c, s = self.cos, self.sin
+        return _matvec(self.body.rot_c, [_mul(c, x) - _mul(s, y), _mul(s, x) + _mul(c, y), z])
+
+
+def serial_arm_equations(arm: SerialArm, q: Sequence[sp.Symbol],
+                         u: Sequence[sp.Symbol]) -> SerialEquations:
+    """Derive M(q), N(q, qdot), T and V of ``arm`` by recursive Newton-Euler.
+
+    Parameters
+    ----------
+    arm : SerialArm
+        The DH table, inertial data and gravity (all numeric).
+    q : sequence of sympy.Symbol, length n
+        Joint coordinates (rad for revolute, m for prismatic joints).
+    u : sequence of sympy.Symbol, length n
+        Joint velocities.
+
+    Returns
+    -------
+    SerialEquations
+        Expressions whose only symbols are ``q`` and ``u``.
+
+    Raises
+    ------
+    ModelError
+        If the arm is malformed (see :func:`_bodies`) or ``q``/``u`` do not have one
+        entry per link.
+    """
+    bodies = _bodies(arm)
+    _check_symbols(bodies, q, u)
+    joints = _joints(bodies, q)
+    n = len(joints)
+    zeros = [_ZERO] * n
+    bias = _rnea(joints, list(u), zeros, _gravity(arm))
+    columns = [_rnea(joints, zeros, _unit(n, j), [_ZERO] * 3) for j in range(n)]
+    M = sp.zeros(n, n)
+    for j in range(n):
+        M[j, j] = columns[j][j] + bodies[j].motor_inertia
+        for i in range(j + 1, n):
+            M[i, j] = M[j, i] = columns[j][i]
+    u_vec = sp.Matrix(u)
+    kinetic = (u_vec.T * M * u_vec)[0, 0] / 2
+    return SerialEquations(M, sp.Matrix(bias), kinetic, _potential(joints, _gravity(arm)))
+
+
+def serial_arm_equations_lagrange(arm: SerialArm, q: Sequence[sp.Symbol],
+                                  u: Sequence[sp.Symbol]) -> SerialEquations:
+    """Derive the same equations as :func:`serial_arm_equations` in closed form.
+
+    Forward kinematics gives each centre of mass p_i(q) and rotation R_i(q) in the base
+    frame; with J_i = dp_i/dq and the angular velocity w_i = sum_{revolute j <= i} z_j u_j,
+
+    .. code:: text
+
+        T = 1/2 sum_i (m_i |J_i u|^2 + w_i^T R_i I_i R_i^T w_i) + 1/2 sum_j Jm_j u_j^2
+        M = d^2 T / du^2
+        N_i = sum_jk (dM_ij/dq_k - 1/2 dM_jk/dq_i) u_j u_k + dV/dq_i
+
+    The cost grows quickly with the number of links: use it to check small arms.
+    """
+    bodies = _bodies(arm)
+    _check_symbols(bodies, q, u)
+    joints = _joints(bodies, q)
+    g = [_num(x) for x in arm.gravity]
+    u_vec = sp.Matrix(u)
+    rot, origin = [[_num(float(i == j)) for j in range(3)] for i in range(3)], [_ZERO] * 3
+    omega = sp.zeros(3, 1)
+    kinetic, potential = _ZERO, _ZERO
+    for i, joint in enumerate(joints):
+        origin = [o + x for o, x in zip(origin, _matvec(rot, joint.offset))]
+        rot = _matmul(_matmul(rot, joint.body.rot_c), _rz(joint.cos, joint.sin))
+        if not joint.body.prismatic:  # joint axis = z of B_i
+            omega = omega + sp.Matrix([rot[k][2] for k in range(3)]) * u_vec[i]
+        com = sp.Matrix([o + x for o, x in zip(origin, _matvec(rot, joint.body.com))])
+        v_com = com.jacobian(sp.Matrix(q)) * u_vec
+        R = sp.Matrix(rot)
+        inertia = R * sp.Matrix(joint.body.inertia) * R.T
+        kinetic += (joint.body.mass * (v_com.T * v_com)[0, 0] + (omega.T * inertia * omega)[0, 0]) / 2
+        potential -= joint.body.mass * _dot(g, list(com))
+    kinetic += sum((b.motor_inertia * uj ** 2 / 2 for b, uj in zip(bodies, u)), _ZERO)
+    M = sp.hessian(kinetic, u)
+    n = len(q)
+    bias = sp.zeros(n, 1)
+    for i in range(n):
+        total = sp.diff(potential, q[i])
+        for j in range(n):
+            for k in range(n):
+                total += (sp.diff(M[i, j], q[k]) - sp.diff(M[j, k], q[i]) / 2) * u[j] * u[k]
+        bias[i] = total
+    return SerialEquations(M, bias, kinetic, potential)
+
+
+# --- validation and set-up -------------------------------------------------------------
+
+def _bodies(arm: SerialArm) -> list[_Body]:
+    """Validate ``arm`` and convert it to the internal body chain.
+
+    Raises
+    ------
+    ModelError
+        On an unknown convention or joint kind, a negative mass, a non-finite number, an
+        inertia that is not a symmetric 3x3 or a com that is not a 3-vector (every
+        problem is reported in one message).
+    """
+    problems = []
+    if arm.convention not in CONVENTIONS:
+        problems.append(f"`convention` must be one of {CONVENTIONS}, got {arm.convention!r}")
+    if len(arm.links) == 0:
+        problems.append("`links` is empty; give at least one link")
+    if len(arm.gravity) != 3 or not np.all(np.isfinite(np.asarray(arm.gravity, dtype=float))):
+        problems.append(f"`gravity` must be a finite 3-vector, got {arm.gravity!r}")
+    for i, link in enumerate(arm.links):
+        problems.extend(f"links[{i}]: {p}" for p in _link_problems(link))
+    if problems:
+        raise ModelError("serial arm: " + "; ".join(problems))
+    modified = arm.convention == "modified"
+    bodies = []
+    for i, link in enumerate(arm.links):
+        placing = link if modified else (arm.links[i - 1] if i > 0 else None)
+        a, alpha = (placing.a, placing.alpha) if placing is not None else (0.0, 0.0)
+        com, inertia = np.asarray(link.com, dtype=float), np.asarray(link.inertia, dtype=float)
+        if not modified:  # link frame i = B_i Tx(a_i) Rx(alpha_i)
+            rot = _rot_x(link.alpha)
+            com = np.array([link.a, 0.0, 0.0]) + rot @ com
+            inertia = rot @ inertia @ rot.T
+        bodies.append(_Body(
+            prismatic=link.joint == "prismatic", rot_c=_rot_x(alpha), a=float(a),
+            theta0=float(link.theta), d0=float(link.d), mass=_num(link.mass),
+            com=[_num(c) for c in com], inertia=[[_num(x) for x in row] for row in inertia],
+            motor_inertia=_num(link.motor_inertia)))
+    return bodies
+
+
+def _link_problems(link: SerialLink) -> list[str]:
+    problems = []
+    if link.joint not in JOINT_KINDS:
+        problems.append(f"`joint` must be one of {JOINT_KINDS}, got {link.joint!r}")
+    scalars = {"a": link.a, "alpha": link.alpha, "d": link.d, "theta": link.theta,
+               "mass": link.mass, "motor_inertia": link.motor_inertia}
+    for name, value in scalars.items():
+        if not isinstance(value, (int, float)) or not math.isfinite(value):
+            problems.append(f"`{name}` must be a finite number, got {value!r}")
+    if isinstance(link.mass, (int, float)) and link.mass < 0:
+        problems.append(f"`mass` must be >= 0, got {link.mass}")
+    if isinstance(link.motor_inertia, (int, float)) and link.motor_inertia < 0:
+        problems.append(f"`motor_inertia` must be >= 0, got {link.motor_inertia}")
+    try:
+        com = np.asarray(link.com, dtype=float)
+        inertia = np.asarray(link.inertia, dtype=float)
+    except (TypeError, ValueError):
+        return problems + ["`com` and `inertia` must be numeric"]
+    if com.shape != (3,) or not np.all(np.isfinite(com)):
+        problems.append(f"`com` must be a finite 3-vector, got {link.com!r}")
+    if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
+        problems.append(f"`inertia` must be a finite 3x3 matrix, got {link.inertia!r}")
+    elif not np.allclose(inertia, inertia.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(inertia).max())):
+        problems.append("`inertia` must be symmetric")
+    return problems
+
+
+def _check_symbols(bodies: Sequence[_Body], q: Sequence[sp.Symbol], u: Sequence[sp.Symbol]) -> None:
+    if len(q) != len(bodies) or len(u) != len(bodies):
+        raise ModelError(f"serial arm: {len(bodies)} links need {len(bodies)} coordinates and "
+                         f"velocities, got {len(q)} and {len(u)}")
+
+
+def _joints(bodies: Sequence[_Body], q: Sequence[sp.Symbol]) -> list[_Joint]:
+    joints = []
+    for body, qi in zip(bodies, q):
+        theta = body.theta0 if body.prismatic else _add_offset(qi, body.theta0)
+        d = _add_offset(qi, body.d0) if body.prismatic else _num(body.d0)
+        if body.prismatic:
+            cos, sin = _snap(math.cos(theta)), _snap(math.sin(theta))
+        else:
+            cos, sin = sp.cos(theta), sp.sin(theta)
+        offset = _add([_num(body.a), _ZERO, _ZERO], _matvec(body.rot_c, [_ZERO, _ZERO, d]))
+        joints.append(_Joint(body, cos, sin, offset))
+    return joints
+
+
+def _gravity(arm: SerialArm) -> Vec:
+    return [_num(x) for x in arm.gravity]
+
+
+def _unit(n: int, j: int) -> list[sp.Expr]:
+    return [sp.Integer(int(k == j)) for k in range(n)]
+
+
+# --- recursive Newton-Euler ------------------------------------------------------------
+
+def _rnea(joints: Sequence[_Joint], qd: Sequence[sp.Expr], qdd: Sequence[sp.Expr],
+          gravity: Vec) -> list[sp.Expr]:
+    """Joint forces R = M qdd + N(q, qd) (without motor inertia) for gravity ``gravity``.
+
+    Outward pass: angular velocity w, angular acceleration wd and linear acceleration a of
+    each body origin, all in body coordinates; the base accelerates by -g. Inward pass:
+    force f and moment n (about the body origin) exerted on body i by body i-1.
+    """
+    w, wd, acc = [_ZERO] * 3, [_ZERO] * 3, [-g for g in gravity]
+    forces, moments = [], []
+    for joint, qdi, qddi in zip(joints, qd, qdd):
+        p = joint.offset
+        acc = joint.to_child(_add(acc, _cross(wd, p), _cross(w, _cross(w, p))))
+        w_in, wd_in = joint.to_child(w), joint.to_child(wd)
+        if joint.body.prismatic:
+            w, wd = w_in, wd_in
+            acc = _add(acc, _scale(2 * qdi, _cross(w, _Z_AXIS)), _scale(qddi, _Z_AXIS))
+        else:
+            w = _add(w_in, _scale(qdi, _Z_AXIS))
+            wd = _add(wd_in, _scale(qddi, _Z_AXIS), _scale(qdi, _cross(w_in, _Z_AXIS)))
+        body = joint.body
+        acc_com = _add(acc, _cross(wd, body.com), _cross(w, _cross(w, body.com)))
+        forces.append(_scale(body.mass, acc_com))
+        moments.append(_add(_matvec(body.inertia, wd), _cross(w, _matvec(body.inertia, w))))
+    tau = [_ZERO] * len(joints)
+    f_next, n_next = [_ZERO] * 3, [_ZERO] * 3
+    for i in reversed(range(len(joints))):
+        body = joints[i].body
+        f_child = joints[i + 1].to_parent(f_next) if i + 1 < len(joints) else f_next
+        n_child = joints[i + 1].to_parent(n_next) if i + 1 < len(joints) else n_next
+        p_child = joints[i + 1].offset if i + 1 < len(joints) else [_ZERO] * 3
+        f_next = _add(forces[i], f_child)
+        n_next = _add(moments[i], n_child, _cross(body.com, forces[i]), _cross(p_child, f_child))
+        tau[i] = f_next[2] if body.prismatic else n_next[2]
+    return tau
+
+
+def _potential(joints: Sequence[_Joint], gravity: Vec) -> sp.Expr:
+    """V = -sum_i m_i g . p_com_i, with g carried into each body frame (no rotation matrices).
+
+    g . p_com_i = sum_{k <= i} g_{k-1} . offset_k + g_i . com_i, where g_k is g in B_k.
+    """
+    g = list(gravity)
+    height, terms = _ZERO, []
+    for joint in joints:
+        height = height + _dot(g, joint.offset)
+        g = joint.to_child(g)
+        if joint.body.mass != 0:
+            terms.append(-joint.body.mass * (height + _dot(g, joint.body.com)))
+    return sp.Add(*terms)
+
+
+# --- small helpers on 3-vectors of sympy expressions -----------------------------------
+
+def _add(*vs: Vec) -> Vec:
+    return [sp.Add(*xs) for xs in zip(*vs)]
+
+
+def _mul(a, b) -> sp.Expr:
+    """a * b, returning 0 without evaluating when a factor is zero.
+
+    sympy's ``0 * x`` asks whether x is finite, a query that walks the whole expression
+    tree (not the shared DAG); on the nested expressions of a long chain that is
+    exponential in the number of links.
+    """
+    a, b = _num_or_expr(a), _num_or_expr(b)
+    if _is_zero(a) or _is_zero(b):
+        return _ZERO
+    return a * b
+
+
+def _is_zero(x: sp.Expr) -> bool:
+    return x is _ZERO or (x.is_Number and x == 0)
+
+
+def _scale(s: sp.Expr, v: Vec) -> Vec:
+    return [_mul(s, x) for x in v]
+
+
+def _dot(a: Vec, b: Vec) -> sp.Expr:
+    return sp.Add(*(_mul(x, y) for x, y in zip(a, b)))
+
+
+def _cross(a: Vec, b: Vec) -> Vec:
+    return [_mul(a[1], b[2]) - _mul(a[2], b[1]), _mul(a[2], b[0]) - _mul(a[0], b[2]),
+            _mul(a[0], b[1]) - _mul(a[1], b[0])]
+
+
+def _matvec(m, v: Vec) -> Vec:
+    return [sp.Add(*(_mul(m[i][k], v[k]) for k in range(3))) for i in range(3)]
+
+
+def _matmul(a, b) -> list:
+    return [[sp.Add(*(_mul(a[i][k], b[k][j]) for k in range(3))) for j in range(3)]
+            for i in range(3)]
+
+
+def _rz(c: sp.Expr, s: sp.Expr) -> list:
+    return [[c, -s, _ZERO], [s, c, _ZERO], [_ZERO, _ZERO, sp.Integer(1)]]
+
+
+def _rot_x(alpha: float) -> np.ndarray:
+    """Rx(alpha) with entries snapped to exact 0/+-1 (as Python ints) where they are."""
+    c, s = _snap_float(math.cos(alpha)), _snap_float(math.sin(alpha))
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=object)
+
+
+def _snap_float(x: float) -> float | int:
+    for exact in (0, 1, -1):
+        if abs(x - exact) < SNAP_TOL:
+            return exact
+    return x
+
+
+def _snap(x: float) -> sp.Expr:
+    return _num(_snap_float(x))
+
+
+def _num(x) -> sp.Expr:
+    """A sympy number: exact Integer for integral values (keeps structural zeros), else Float."""
+    x = float(x)
+    return sp.Integer(int(x)) if x.is_integer() else sp.Float(x)
+
+
+def _num_or_expr(x) -> sp.Expr:
+    return x if isinstance(x, sp.Basic) else _num(x)
+
+
+def _add_offset(qi: sp.Symbol, offset: float) -> sp.Expr:
+    return qi + _num(offset) if offset != 0 else qi
