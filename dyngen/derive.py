@@ -115,6 +115,8 @@ def derive(model: ManipulatorModel) -> EquationsOfMotion:
 
         eqs = serial_arm_equations(model.serial_arm, model.q, model.u)
         M, N, kinetic, potential = eqs.mass_matrix, eqs.bias, eqs.kinetic, eqs.potential
+        if model.n <= 3:  # small arms: readable closed forms (large ones stay as derived)
+            M, N = M.applyfunc(_compact), N.applyfunc(_compact)
         method, field_name = "recursive", "[serial_arm]"
     else:  # pragma: no cover - validate_model rejects this
         raise DerivationError(f"{model.source}: no dynamics given")
