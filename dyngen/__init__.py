@@ -5,6 +5,8 @@ Pipeline (one module per stage, data flowing one way)::
     model -> derive -> codegen -> build -> simulate -> shoot -> synthesize -> crosscheck
 
 Python APIs number joints from 0; the command line and JSON from 1, as the paper does.
+The stage verbs live in their modules (``dyngen.derive.derive``, ``dyngen.simulate.simulate``,
+``dyngen.shoot.shoot``, ``dyngen.synthesize.synthesize``, ``dyngen.crosscheck.crosscheck``).
 """
 from __future__ import annotations
 
@@ -14,7 +16,6 @@ from .build import CompileConfig as CompileConfig
 from .build import CompiledModel as CompiledModel
 from .build import build_model as build_model
 from .derive import EquationsOfMotion as EquationsOfMotion
-from .derive import derive as derive
 from .errors import DyngenError as DyngenError
 from .errors import ModelError as ModelError
 from .model import ManipulatorModel as ManipulatorModel
@@ -23,15 +24,12 @@ from .model import make_model as make_model
 from .models import get_model as get_model
 from .shoot import ShootConfig as ShootConfig
 from .shoot import ShootingResult as ShootingResult
-from .shoot import shoot as shoot
 from .simulate import PControl as PControl
 from .simulate import SimulateConfig as SimulateConfig
 from .simulate import SimulationResult as SimulationResult
 from .simulate import Simulator as Simulator
-from .simulate import simulate as simulate
 from .synthesize import SynthesisConfig as SynthesisConfig
 from .synthesize import SynthesisResult as SynthesisResult
-from .synthesize import synthesize as synthesize
 
 __version__ = "0.1.0"
 

@@ -86,12 +86,13 @@ def build(spec: str):
 # -------------------------------------------------------------------------------- derive
 
 def cmd_derive(args) -> int:
-    from .derive import expression_strings
+    from .derive import printed_equations
 
     compiled = build(args.model)
     eom = compiled.eom
     if args.output:
         compiled.sources.write(Path(args.output))
+    printed = printed_equations(eom)
     instructions = {f.name().removeprefix(eom.model.name + "_"): int(f.n_instructions())
                     for f in compiled.functions.all()}
     doc = {
@@ -99,8 +100,9 @@ def cmd_derive(args) -> int:
         "coordinates": list(eom.model.coordinates),
         "velocities": [str(u) for u in eom.u],
         "method": eom.method,
-        "mass_matrix": expression_strings(eom.mass_matrix),
-        "bias": expression_strings(eom.bias),
+        "mass_matrix": printed.mass_matrix,
+        "bias": printed.bias,
+        "subexpressions": [{"name": k, "expression": v} for k, v in printed.subexpressions],
         "parameters": dict(eom.model.parameters),
         "library": str(compiled.library) if compiled.library else None,
         "fallback": compiled.fallback_reason or None,
@@ -115,9 +117,14 @@ def cmd_derive(args) -> int:
         print("parameters: " + ", ".join(f"{k} = {v:g}" for k, v in doc["parameters"].items()))
     print("M(q) qddot + N(q, qdot) = R")
     big = max(len(s) for row in _rows(doc["mass_matrix"]) for s in row)
-    if big > 2000 and not args.full:
+    if printed.subexpressions and not args.full:
+        print(f"  (M and N are large: {len(printed.subexpressions)} shared subexpressions; "
+              "use --full or --json to print them)")
+    elif big > 2000 and not args.full:
         print(f"  (M and N are large: longest entry {big} characters; use --full or --json to print them)")
     else:
+        for name, text in printed.subexpressions:
+            print(f"  {name} = {text}")
         for i, row in enumerate(_rows(doc["mass_matrix"])):
             for j, s in enumerate(row):
                 if s != "0":

@@ -129,14 +129,21 @@ def derive(model: ManipulatorModel) -> EquationsOfMotion:
 
 def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
     """M must be symmetric positive definite at the task's start (zero velocity)."""
+    from .codegen import sympy_to_casadi  # evaluates on the shared expression DAG
+
     model = eom.model
-    M, _ = eom.numeric()
-    subs = dict(zip(eom.q, model.task.start))
-    try:
-        values = np.array(M.xreplace(subs).evalf(), dtype=float)
-    except (TypeError, ValueError):
-        raise ModelError(f"{model.source}: {field_name}: mass matrix is not numeric at the task's start") from None
+    n = eom.n
+    values_at = dict(zip(eom.q, model.task.start))
+    values_at.update(dict.fromkeys(eom.u, 0.0))
+    values_at.update(eom.parameters)
     where = f"{model.source}: {field_name}: mass matrix at the task's start q = {list(model.task.start)}"
+    try:
+        import casadi as ca
+
+        entries = sympy_to_casadi(list(eom.mass_matrix), values_at)
+        values = np.array([float(ca.evalf(e)) for e in entries], dtype=float).reshape(n, n)
+    except Exception:  # noqa: BLE001 - any failure here means M is not numeric at q^0
+        raise ModelError(f"{where} cannot be evaluated (is every name a coordinate or a parameter?)") from None
     if not np.all(np.isfinite(values)):
         raise ModelError(f"{where} is not finite")
     if not np.allclose(values, values.T, rtol=1e-12, atol=1e-12 * np.abs(values).max()):
@@ -146,8 +153,91 @@ def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
         raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")
 
 
+def tree_size(exprs) -> int:
+    """Number of nodes of the expressions written out as trees (what printing costs),
+    computed on the shared DAG."""
+    size: dict = {}
+    total = 0
+    for root in exprs:
+        stack = [(sp.sympify(root), False)]
+        while stack:
+            node, done = stack.pop()
+            if node in size:
+                continue
+            if done or not node.args:
+                size[node] = 1 + sum(size[a] for a in node.args)
+                continue
+            stack.append((node, True))
+            stack.extend((a, False) for a in node.args if a not in size)
+        total += size[sp.sympify(root)]
+    return total
+
+
+PRINT_MAX_TREE = 200_000  # larger equations are printed with shared subexpressions
+
+
 def expression_strings(matrix: sp.Matrix) -> list:
     """sympy-parsable strings of a matrix (rows of strings) or column vector (strings)."""
     if matrix.shape[1] == 1:
         return [sp.sstr(e) for e in matrix]
     return [[sp.sstr(matrix[i, j]) for j in range(matrix.shape[1])] for i in range(matrix.shape[0])]
+
+
+@dataclass(frozen=True)
+class PrintedEquations:
+    """M and N as sympy-parsable strings; ``subexpressions`` (name, string) pairs, in
+    evaluation order, are used by the strings when the equations are too large to write
+    out as trees (serial arms with many links)."""
+
+    mass_matrix: list
+    bias: list
+    subexpressions: list
+
+
+def printed_equations(eom: EquationsOfMotion, max_tree: int = PRINT_MAX_TREE) -> PrintedEquations:
+    """Strings of M and N, written out in full when small, else with shared subexpressions."""
+    n = eom.n
+    exprs = list(eom.mass_matrix) + list(eom.bias)
+    if tree_size(exprs) <= max_tree:
+        return PrintedEquations(expression_strings(eom.mass_matrix), expression_strings(eom.bias), [])
+    subs, reduced = _share_subexpressions(exprs)
+    strings = [sp.sstr(e) for e in reduced]
+    rows = [strings[i * n:(i + 1) * n] for i in range(n)]
+    return PrintedEquations(rows, strings[n * n:], [(str(name), sp.sstr(e)) for name, e in subs])
+
+
+def _share_subexpressions(exprs):
+    """Name every non-atomic node with several parents: ([(symbol, expr)], reduced exprs).
+
+    Works on the DAG (linear in its size), unlike printing the trees."""
+    roots = [sp.sympify(e) for e in exprs]
+    parents: dict = {}
+    order: list = []
+    seen: set = set()
+    stack = [(r, False) for r in reversed(roots)]
+    while stack:
+        node, done = stack.pop()
+        if done:
+            order.append(node)
+            continue
+        if node in seen:
+            continue
+        seen.add(node)
+        stack.append((node, True))
+        for a in node.args:
+            parents[a] = parents.get(a, 0) + 1
+            if a not in seen:
+                stack.append((a, False))
+    rebuilt: dict = {}
+    subs = []
+    for node in order:  # children before parents
+        if not node.args:
+            rebuilt[node] = node
+            continue
+        new = node.func(*[rebuilt[a] for a in node.args], evaluate=False)
+        if parents.get(node, 0) > 1:
+            name = sp.Symbol(f"s{len(subs)}", real=True)
+            subs.append((name, new))
+            new = name
+        rebuilt[node] = new
+    return subs, [rebuilt[r] for r in roots]

@@ -157,9 +157,7 @@ def serial_arm_equations(arm: SerialArm, q: Sequence[sp.Symbol],
         M[j, j] = columns[j][j] + bodies[j].motor_inertia
         for i in range(j + 1, n):
             M[i, j] = M[j, i] = columns[j][i]
-    u_vec = sp.Matrix(u)
-    kinetic = (u_vec.T * M * u_vec)[0, 0] / 2
-    return SerialEquations(M, sp.Matrix(bias), kinetic, _potential(joints, _gravity(arm)))
+    return SerialEquations(M, sp.Matrix(bias), _kinetic(M, u), _potential(joints, _gravity(arm)))
 
 
 def serial_arm_equations_lagrange(arm: SerialArm, q: Sequence[sp.Symbol],
@@ -344,6 +342,19 @@ def _rnea(joints: Sequence[_Joint], qd: Sequence[sp.Expr], qdd: Sequence[sp.Expr
     return tau
 
 
+def _kinetic(M: sp.Matrix, u: Sequence[sp.Symbol]) -> sp.Expr:
+    """T = 1/2 u^T M u from the lower triangle of M.
+
+    Summed term by term: sympy's Matrix product asks assumption queries of every entry,
+    which walk the unshared expression trees.
+    """
+    terms = []
+    for i in range(len(u)):
+        terms.append(_mul(M[i, i], u[i] ** 2 / 2))
+        terms.extend(_mul(M[i, j], u[i] * u[j]) for j in range(i))
+    return sp.Add(*terms)
+
+
 def _potential(joints: Sequence[_Joint], gravity: Vec) -> sp.Expr:
     """V = -sum_i m_i g . p_com_i, with g carried into each body frame (no rotation matrices).
 
@@ -359,7 +370,7 @@ def _potential(joints: Sequence[_Joint], gravity: Vec) -> sp.Expr:
     return sp.Add(*terms)
 
 
-# --- small helpers on 3-vectors of sympy expressions -----------------------------------
+# --- arithmetic on 3-vectors of sympy expressions ---------------------------------------
 
 def _add(*vs: Vec) -> Vec:
     return [sp.Add(*xs) for xs in zip(*vs)]

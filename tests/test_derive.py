@@ -73,3 +73,33 @@ def test_mass_matrix_symmetric_positive_definite(name, rng):
         M = fM(q[k], qd[k])
         np.testing.assert_allclose(M, M.T, rtol=0, atol=1e-12 * np.abs(M).max(), err_msg=f"state {k}")
         assert np.linalg.eigvalsh(M).min() > 0, f"M not positive definite at state {k}: q = {q[k]}"
+
+
+def test_large_equations_print_with_shared_subexpressions(rng):
+    """planar10's equations are printed with named shared subexpressions; parsed back, they
+    evaluate to the derived M and N."""
+    from dyngen.derive import printed_equations
+    from dyngen.codegen import sympy_to_casadi
+    import casadi as ca
+
+    eom = derive(get_model("planar10"))
+    printed = printed_equations(eom)
+    assert printed.subexpressions, "expected the shared-subexpression form for 10 links"
+    q = rng.uniform(-1, 1, eom.n)
+    qd = rng.uniform(-1, 1, eom.n)
+    values = {str(s): v for s, v in zip(eom.q, q)} | {str(s): v for s, v in zip(eom.u, qd)}
+    env = {name: sp.Symbol(name, real=True) for name in values}
+    for name, text in printed.subexpressions:  # in evaluation order
+        values[name] = float(sp.sympify(text, locals=env).xreplace({env[k]: v for k, v in values.items() if k in env}))
+        env[name] = sp.Symbol(name, real=True)
+
+    def evaluate(text):
+        return float(sp.sympify(text, locals=env).xreplace({env[k]: v for k, v in values.items()}))
+
+    numeric = {s: float(v) for s, v in zip(list(eom.q) + list(eom.u), list(q) + list(qd))}
+    M_ref = np.array([float(ca.evalf(e)) for e in sympy_to_casadi(list(eom.mass_matrix), numeric)])
+    N_ref = np.array([float(ca.evalf(e)) for e in sympy_to_casadi(list(eom.bias), numeric)])
+    M_printed = np.array([evaluate(t) for row in printed.mass_matrix for t in row])
+    N_printed = np.array([evaluate(t) for t in printed.bias])
+    np.testing.assert_allclose(M_printed, M_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(N_printed, N_ref, rtol=1e-12, atol=1e-9)

@@ -308,7 +308,8 @@ def test_compiled_matches_reference(built, name):
     sim = Simulator(compiled)
     rng = np.random.default_rng(42)
     compared = 0
-    for control in random_controls(compiled.model, rng, 12):
+    count = 4 if compiled.model.n > 3 else 12  # the lambdified PUMA reference is slow
+    for control in random_controls(compiled.model, rng, count):
         r = sim.run(control)
         ref = reference_simulate(dynamics, compiled.model, control)
         assert r.status is ref.status, control
@@ -329,7 +330,7 @@ def test_compiled_matches_reference(built, name):
         assert status == 0 or status == 5
         np.testing.assert_array_equal(F, r.final)
         assert T == r.T
-    assert compared >= 6
+    assert compared >= count // 2
 
 
 def test_fallback_without_library(built):

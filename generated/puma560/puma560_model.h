@@ -39,6 +39,6 @@ static const double dyngen_puma560_target[6] = {1.0, -0.5, 0.5, 0.0, 0.0, 0.0};
 #define DYNGEN_PUMA560_ENERGY_SZ_ARG 2
 #define DYNGEN_PUMA560_ENERGY_SZ_RES 2
 #define DYNGEN_PUMA560_ENERGY_SZ_IW 0
-#define DYNGEN_PUMA560_ENERGY_SZ_W 67
+#define DYNGEN_PUMA560_ENERGY_SZ_W 69
 
 #endif
