@@ -18,7 +18,7 @@ import casadi as ca
 import sympy as sp
 
 from ._templating import output_name, render_template
-from .derive import EquationsOfMotion
+from .derive import EquationsOfMotion, postorder
 from .errors import CodegenError
 from .functions import ModelFunctions, build_functions
 
@@ -40,20 +40,10 @@ def sympy_to_casadi(exprs: list[sp.Expr], symbols: dict[sp.Symbol, object]) -> l
     recursive formulation stay linear in size.
     """
     memo: dict[sp.Basic, ca.SX] = {}
-    out = []
-    for root in exprs:
-        stack = [(sp.sympify(root), False)]
-        while stack:
-            node, expanded = stack.pop()
-            if node in memo:
-                continue
-            if not expanded and node.args and not node.is_Number:
-                stack.append((node, True))
-                stack.extend((a, False) for a in node.args if a not in memo)
-                continue
-            memo[node] = _node_to_casadi(node, memo, symbols)
-        out.append(memo[sp.sympify(root)])
-    return out
+    roots = [sp.sympify(e) for e in exprs]
+    for node in postorder(roots):
+        memo[node] = _node_to_casadi(node, memo, symbols)
+    return [memo[r] for r in roots]
 
 
 def _node_to_casadi(node: sp.Basic, memo: dict, symbols: dict) -> ca.SX:

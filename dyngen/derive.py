@@ -153,24 +153,32 @@ def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
         raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")
 
 
-def tree_size(exprs) -> int:
-    """Number of nodes of the expressions written out as trees (what printing costs),
-    computed on the shared DAG."""
-    size: dict = {}
-    total = 0
+def postorder(exprs):
+    """Every distinct node of the expressions, children before parents, each once.
+
+    Iterative and linear in the size of the shared DAG (printing or ``subs`` would walk the
+    trees, which grow exponentially with the links of a serial arm)."""
+    seen: set = set()
     for root in exprs:
         stack = [(sp.sympify(root), False)]
         while stack:
-            node, done = stack.pop()
-            if node in size:
+            node, expanded = stack.pop()
+            if expanded:
+                yield node
                 continue
-            if done or not node.args:
-                size[node] = 1 + sum(size[a] for a in node.args)
+            if node in seen:
                 continue
+            seen.add(node)
             stack.append((node, True))
-            stack.extend((a, False) for a in node.args if a not in size)
-        total += size[sp.sympify(root)]
-    return total
+            stack.extend((a, False) for a in reversed(node.args) if a not in seen)
+
+
+def tree_size(exprs) -> int:
+    """Number of nodes of the expressions written out as trees (what printing costs)."""
+    size: dict = {}
+    for node in postorder(exprs):
+        size[node] = 1 + sum(size[a] for a in node.args)
+    return sum(size[sp.sympify(e)] for e in exprs)
 
 
 PRINT_MAX_TREE = 200_000  # larger equations are printed with shared subexpressions
@@ -207,30 +215,16 @@ def printed_equations(eom: EquationsOfMotion, max_tree: int = PRINT_MAX_TREE) ->
 
 
 def _share_subexpressions(exprs):
-    """Name every non-atomic node with several parents: ([(symbol, expr)], reduced exprs).
-
-    Works on the DAG (linear in its size), unlike printing the trees."""
+    """Name every non-atomic node with several parents: ([(symbol, expr)], reduced exprs)."""
     roots = [sp.sympify(e) for e in exprs]
+    nodes = list(postorder(roots))
     parents: dict = {}
-    order: list = []
-    seen: set = set()
-    stack = [(r, False) for r in reversed(roots)]
-    while stack:
-        node, done = stack.pop()
-        if done:
-            order.append(node)
-            continue
-        if node in seen:
-            continue
-        seen.add(node)
-        stack.append((node, True))
+    for node in nodes:
         for a in node.args:
             parents[a] = parents.get(a, 0) + 1
-            if a not in seen:
-                stack.append((a, False))
     rebuilt: dict = {}
     subs = []
-    for node in order:  # children before parents
+    for node in nodes:
         if not node.args:
             rebuilt[node] = node
             continue
