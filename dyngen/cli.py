@@ -147,9 +147,14 @@ def _rows(mass_matrix):
 # ------------------------------------------------------------------- simulate and shoot
 
 def _simulate_config(args):
+    from .errors import SimulationError
     from .simulate import SimulateConfig
 
-    return SimulateConfig(rtol=args.rtol, atol=args.atol, t_max=args.t_max)
+    try:
+        return SimulateConfig(rtol=args.rtol, atol=args.atol, t_max=args.t_max)
+    except SimulationError as exc:
+        raise CliError(str(exc).replace("`rtol`", "--rtol").replace("`atol`", "--atol")
+                       .replace("`t_max`", "--t-max")) from None
 
 
 def _control_args(args, compiled, need_switch: bool):
@@ -177,6 +182,13 @@ def _control_args(args, compiled, need_switch: bool):
         switch = parse_floats(args.switch, "--switch")
         if len(switch) != model.n:
             raise CliError(f"--switch: expected {model.n} values (one per joint), got {len(switch)}")
+    q0, qf = model.task.start, model.task.target
+    checks = [("--start", order[k], v) for k, v in enumerate(start)]
+    checks += [("--switch", j, switch[j]) for j in moving] if switch else []
+    for flag, joint, value in checks:
+        lo, hi = sorted((q0[joint], qf[joint]))
+        if not lo <= value <= hi:
+            raise CliError(f"{flag}: value {value} of joint {joint + 1} is outside its travel [{lo}, {hi}]")
     return order, start, switch
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import enum
+import math
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -65,6 +66,15 @@ class SimulateConfig:
     t_max: float = 100.0
     max_steps: int = 200_000
     event_tol: float = 1e-13
+
+    def __post_init__(self):
+        problems = [f"`{k}` must be a finite number > 0, got {getattr(self, k)!r}"
+                    for k in ("rtol", "atol", "t_max", "max_steps", "event_tol")
+                    if not (isinstance(getattr(self, k), (int, float)) and 0 < getattr(self, k) < math.inf)]
+        if not problems and self.rtol < 1e-15:
+            problems.append(f"`rtol` = {self.rtol} is below the floating-point resolution (use >= 1e-15)")
+        if problems:
+            raise SimulationError("; ".join(problems))
 
 
 @dataclass(frozen=True)
