@@ -73,3 +73,15 @@ def test_cli_table1_json():
     assert [r["no"] for r in doc["rows"]] == [r.no for r in TABLE1]
     assert set(doc["rows"][0]) >= {"no", "order", "start", "paper", "ours"}
     assert doc["optimum"]["T"] <= PAPER_BEST_T
+
+
+def test_parallel_orders_give_the_same_optimum(compiled_models):
+    compiled = compiled_models("polar")
+    serial = synthesize(compiled, config=SynthesisConfig(scan_points=11))
+    seen = []
+    parallel = synthesize(compiled, config=SynthesisConfig(scan_points=11, workers=2),
+                          progress=lambda done, total, res: seen.append((done, total)))
+    assert seen == [(1, 2), (2, 2)]
+    assert [o.order for o in parallel.orders] == [o.order for o in serial.orders]
+    for a, b in zip(serial.orders, parallel.orders):
+        assert abs(a.T - b.T) < 1e-12 and a.start_values == b.start_values
