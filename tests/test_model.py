@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dyngen.errors import ModelError
@@ -101,3 +102,62 @@ def test_unknown_builtin_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "dyngen", "derive", "no_such_arm"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "unknown model 'no_such_arm'" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+SERIAL_TOML = """\
+[model]
+name = "two_link"
+coordinates = ["q1", "q2"]
+[serial_arm]
+gravity = [0.0, -9.81, 0.0]
+[[serial_arm.links]]
+joint = "revolute"
+a = 0.8
+mass = 20.0
+com = [-0.4, 0.0, 0.0]
+inertia = [0.0, 1.0666666666666667, 1.0666666666666667, 0.0, 0.0, 0.0]
+motor_inertia = 0.5
+[[serial_arm.links]]
+joint = "revolute"
+a = 0.6
+mass = 10.0
+com = [-0.3, 0.0, 0.0]
+inertia = [[0.0, 0.0, 0.0], [0.0, 0.3, 0.0], [0.0, 0.0, 0.3]]
+motor_inertia = 0.2
+[actuators]
+upper = [250.0, 150.0]
+lower = [-250.0, -150.0]
+[task]
+start = [-1.5707963267948966, 0.0]
+target = [0.0, 1.5707963267948966]
+[limits]
+lower = [-3.2, -3.2]
+upper = [3.2, 3.2]
+"""
+
+
+def test_serial_arm_toml_matches_builtin(tmp_path, rng):
+    """A DH table in TOML derives the same equations as the built-in planar2r."""
+    import sympy as sp
+
+    from dyngen.derive import derive
+    from dyngen.models import get_model
+
+    path = tmp_path / "two_link.toml"
+    path.write_text(SERIAL_TOML)
+    model = load_model(path)
+    assert model.serial_arm is not None and model.limits.upper == (3.2, 3.2)
+    ours, builtin = derive(model), derive(get_model("planar2r"))
+    args = list(ours.q) + list(ours.u)
+    for a, b in ((ours.mass_matrix, builtin.mass_matrix), (ours.bias, builtin.bias)):
+        fa, fb = sp.lambdify(args, a), sp.lambdify(args, b)
+        for _ in range(20):
+            x = rng.uniform(-2, 2, 4)
+            np.testing.assert_allclose(np.array(fa(*x), float), np.array(fb(*x), float), rtol=1e-12, atol=1e-12)
+
+
+def test_serial_arm_bad_joint_type(tmp_path):
+    path = tmp_path / "arm.toml"
+    path.write_text(SERIAL_TOML.replace('joint = "revolute"\na = 0.6', 'joint = "spherical"\na = 0.6'))
+    with pytest.raises(ModelError, match=r"\[serial_arm\].links\[1\].joint: expected 'revolute' or 'prismatic'"):
+        load_model(path)
