@@ -76,6 +76,16 @@ class CompiledModel:
     def n(self) -> int:
         return self.model.n
 
+    def native(self, function: str):
+        """A compiled function (``mass_matrix``, ``forward_dynamics``, ...) called through
+        ctypes (about 1 us per call from Python); the CasADi Function when there is no library."""
+        from .native import NativeFunction
+
+        casadi_function = getattr(self.functions, function)
+        if self.library is None:
+            return casadi_function
+        return NativeFunction(self.library, casadi_function)
+
     def external(self, function: str):
         """A compiled function (``mass_matrix``, ``bias``, ``forward_dynamics``, ...) as a
         CasADi Function evaluated from the shared library; the CasADi Function itself when

@@ -91,3 +91,23 @@ def test_held_dynamics_consistent_with_full_dynamics(name, compiled_models, rng)
         qdd_full = np.array(fd(q[k], qd[k], R_full)).ravel()
         scale = max(np.abs(qdd).max(), 1.0)
         np.testing.assert_allclose(qdd_full, qdd, rtol=0, atol=1e-10 * scale, err_msg=f"state {k}, moving {moving}")
+
+
+@pytest.mark.parametrize("name", ["polar", "puma560"])
+def test_native_calls_agree_with_casadi_external(name, compiled_models, rng):
+    compiled = compiled_models(name)
+    q, qd, R = random_states(compiled.model, 20, rng)
+    n = compiled.n
+    moving = (np.arange(n) % 2).astype(float)
+    for function, args in (("mass_matrix", lambda k: (q[k],)),
+                           ("forward_dynamics", lambda k: (q[k], qd[k], R[k])),
+                           ("held_dynamics", lambda k: (q[k], qd[k], R[k], moving))):
+        native, external = compiled.native(function), compiled.external(function)
+        for k in range(len(q)):
+            ours = native(*args(k))
+            ref = external(*args(k))
+            ours = ours if isinstance(ours, tuple) else (ours,)
+            ref = ref if isinstance(ref, tuple) else (ref,)
+            for a, b in zip(ours, ref):
+                np.testing.assert_array_equal(np.asarray(a).reshape(np.array(b).shape), np.array(b),
+                                              err_msg=f"{function} at state {k}")
