@@ -81,7 +81,34 @@ def _node_to_casadi(node: sp.Basic, memo: dict, symbols: dict) -> ca.SX:
 
 
 def casadi_functions(eom: EquationsOfMotion) -> ModelFunctions:
-    """The model's CasADi functions (parameters substituted by their values)."""
+    """The model's CasADi functions (parameters substituted by their values).
+
+    Serial arms get the cheaper (fewer held-dynamics instructions, the simulator's hot
+    function) of two equivalent forms: the closed form from sympy's M and N with a Cholesky
+    solve, O(N^3), cheaper for two links; or the recursive articulated-body algorithms of
+    :mod:`dyngen.featherstone`, O(N). Both agree to 1e-12 (tests/test_featherstone.py).
+    """
+    closed_form = closed_form_functions(eom)
+    if eom.method != "recursive" or eom.model.serial_arm is None:
+        return closed_form
+    from .featherstone import serial_arm_functions
+
+    recursive = serial_arm_functions(eom.model.name, eom.model.serial_arm)
+    if recursive.held_dynamics.n_instructions() < closed_form.held_dynamics.n_instructions():
+        return recursive
+    return closed_form
+
+
+def dynamics_form(functions: ModelFunctions, eom: EquationsOfMotion) -> str:
+    """``closed-form`` or ``articulated-body``: which form :func:`casadi_functions` chose."""
+    if eom.method != "recursive":
+        return "closed-form"
+    return "closed-form" if functions.held_dynamics.n_instructions() == \
+        closed_form_functions(eom).held_dynamics.n_instructions() else "articulated-body"
+
+
+def closed_form_functions(eom: EquationsOfMotion) -> ModelFunctions:
+    """Functions from the sympy M and N (the closed form; the reference for serial arms)."""
     n = eom.n
     q, qdot = ca.SX.sym("q", n), ca.SX.sym("qdot", n)
     symbols: dict = {s: q[i] for i, s in enumerate(eom.q)}
@@ -178,6 +205,7 @@ def _manifest(eom: EquationsOfMotion, functions: ModelFunctions) -> dict:
         "n": eom.n,
         "coordinates": list(eom.model.coordinates),
         "method": eom.method,
+        "dynamics_form": dynamics_form(functions, eom),
         "casadi_version": ca.__version__,
         "generator_version": GENERATOR_VERSION,
         "functions": {f.name(): {"inputs": [f.name_in(i) for i in range(f.n_in())],

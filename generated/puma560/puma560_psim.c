@@ -19,7 +19,7 @@
 #define HELD_SZ_ARG 4
 #define HELD_SZ_RES 3
 #define HELD_SZ_IW 0
-#define HELD_SZ_W 130
+#define HELD_SZ_W 193
 #define DYNGEN_SIM_ABI 1
 
 /* Statuses (dyngen.simulate.SimulationStatus, in this order). */
