@@ -51,7 +51,7 @@ import casadi as ca
 from .errors import ModelError
 from .functions import ModelFunctions
 from .model import SerialArm
-from .serial import _bodies, _snap_float
+from .serial import link_bodies, snap_float
 
 HELD_PIVOT = 1e300  # pivot reported for a held joint: finite, larger than any real pivot
 
@@ -122,11 +122,11 @@ class _Joint:
 def _chain(arm: SerialArm, q: Sequence[SX]) -> list[_Joint]:
     """The body chain of :mod:`dyngen.serial` (same validation and frames) at ``q``."""
     joints = []
-    for body, qi in zip(_bodies(arm), q):
+    for body, qi in zip(link_bodies(arm), q):
         rot_c = tuple(tuple(float(x) for x in row) for row in body.rot_c)
         if body.prismatic:
-            cos = SX(_snap_float(math.cos(body.theta0)))
-            sin = SX(_snap_float(math.sin(body.theta0)))
+            cos = SX(snap_float(math.cos(body.theta0)))
+            sin = SX(snap_float(math.sin(body.theta0)))
             d = qi + body.d0 if body.d0 != 0 else qi
         else:
             theta = qi + body.theta0 if body.theta0 != 0 else qi

@@ -85,7 +85,7 @@ class SerialEquations:
 
 
 @dataclass(frozen=True)
-class _Body:
+class LinkBody:
     """One body of the internal chain: B_i = B_{i-1} Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
 
     prismatic: bool
@@ -103,7 +103,7 @@ class _Body:
 class _Joint:
     """Symbolic joint quantities shared by every Newton-Euler pass."""
 
-    body: _Body
+    body: LinkBody
     cos: sp.Expr
     sin: sp.Expr
     offset: Vec  # origin of B_i from origin of B_{i-1}, in B_{i-1}
@@ -142,10 +142,10 @@ def serial_arm_equations(arm: SerialArm, q: Sequence[sp.Symbol],
     Raises
     ------
     ModelError
-        If the arm is malformed (see :func:`_bodies`) or ``q``/``u`` do not have one
+        If the arm is malformed (see :func:`link_bodies`) or ``q``/``u`` do not have one
         entry per link.
     """
-    bodies = _bodies(arm)
+    bodies = link_bodies(arm)
     _check_symbols(bodies, q, u)
     joints = _joints(bodies, q)
     n = len(joints)
@@ -175,7 +175,7 @@ def serial_arm_equations_lagrange(arm: SerialArm, q: Sequence[sp.Symbol],
 
     The cost grows quickly with the number of links: use it to check small arms.
     """
-    bodies = _bodies(arm)
+    bodies = link_bodies(arm)
     _check_symbols(bodies, q, u)
     joints = _joints(bodies, q)
     g = [_num(x) for x in arm.gravity]
@@ -209,7 +209,7 @@ def serial_arm_equations_lagrange(arm: SerialArm, q: Sequence[sp.Symbol],
 
 # --- validation and set-up -------------------------------------------------------------
 
-def _bodies(arm: SerialArm) -> list[_Body]:
+def link_bodies(arm: SerialArm) -> list[LinkBody]:
     """Validate ``arm`` and convert it to the internal body chain.
 
     Raises
@@ -240,7 +240,7 @@ def _bodies(arm: SerialArm) -> list[_Body]:
             rot = _rot_x(link.alpha)
             com = np.array([link.a, 0.0, 0.0]) + rot @ com
             inertia = rot @ inertia @ rot.T
-        bodies.append(_Body(
+        bodies.append(LinkBody(
             prismatic=link.joint == "prismatic", rot_c=_rot_x(alpha), a=float(a),
             theta0=float(link.theta), d0=float(link.d), mass=_num(link.mass),
             com=[_num(c) for c in com], inertia=[[_num(x) for x in row] for row in inertia],
@@ -275,13 +275,13 @@ def _link_problems(link: SerialLink) -> list[str]:
     return problems
 
 
-def _check_symbols(bodies: Sequence[_Body], q: Sequence[sp.Symbol], u: Sequence[sp.Symbol]) -> None:
+def _check_symbols(bodies: Sequence[LinkBody], q: Sequence[sp.Symbol], u: Sequence[sp.Symbol]) -> None:
     if len(q) != len(bodies) or len(u) != len(bodies):
         raise ModelError(f"serial arm: {len(bodies)} links need {len(bodies)} coordinates and "
                          f"velocities, got {len(q)} and {len(u)}")
 
 
-def _joints(bodies: Sequence[_Body], q: Sequence[sp.Symbol]) -> list[_Joint]:
+def _joints(bodies: Sequence[LinkBody], q: Sequence[sp.Symbol]) -> list[_Joint]:
     joints = []
     for body, qi in zip(bodies, q):
         theta = body.theta0 if body.prismatic else _add_offset(qi, body.theta0)
@@ -421,11 +421,13 @@ def _rz(c: sp.Expr, s: sp.Expr) -> list:
 
 def _rot_x(alpha: float) -> np.ndarray:
     """Rx(alpha) with entries snapped to exact 0/+-1 (as Python ints) where they are."""
-    c, s = _snap_float(math.cos(alpha)), _snap_float(math.sin(alpha))
+    c, s = snap_float(math.cos(alpha)), snap_float(math.sin(alpha))
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=object)
 
 
-def _snap_float(x: float) -> float | int:
+def snap_float(x: float) -> float | int:
+    """x, or exactly 0, 1 or -1 when within SNAP_TOL of one (cos/sin of DH angles such as
+    pi/2, so structural zeros stay zeros in the generated code)."""
     for exact in (0, 1, -1):
         if abs(x - exact) < SNAP_TOL:
             return exact
@@ -433,7 +435,7 @@ def _snap_float(x: float) -> float | int:
 
 
 def _snap(x: float) -> sp.Expr:
-    return _num(_snap_float(x))
+    return _num(snap_float(x))
 
 
 def _num(x) -> sp.Expr:
