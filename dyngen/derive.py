@@ -115,7 +115,7 @@ def derive(model: ManipulatorModel) -> EquationsOfMotion:
 
         eqs = serial_arm_equations(model.serial_arm, model.q, model.u)
         M, N, kinetic, potential = eqs.mass_matrix, eqs.bias, eqs.kinetic, eqs.potential
-        if model.n <= 3:  # small arms: readable closed forms (large ones stay as derived)
+        if model.n <= 2:  # two links: readable closed forms (simplify costs seconds beyond)
             M, N = M.applyfunc(_compact), N.applyfunc(_compact)
         method, field_name = "recursive", "[serial_arm]"
     else:  # pragma: no cover - validate_model rejects this
