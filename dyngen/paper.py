@@ -60,7 +60,8 @@ class Table1Result:
     optimum: SynthesisResult
 
 
-def _note(row: PaperRow, ours: ShootingResult, replay: SimulationResult, eps: np.ndarray) -> tuple[bool, str]:
+def _note(row: PaperRow, ours: ShootingResult, replay: SimulationResult, eps: np.ndarray,
+          bounds) -> tuple[bool, str]:
     """Is the printed row consistent with eq. (10)? Explain when it is not."""
     replay_miss = np.abs(replay.final - np.asarray(row.final))
     notes = []
@@ -74,6 +75,12 @@ def _note(row: PaperRow, ours: ShootingResult, replay: SimulationResult, eps: np
     if switch_start:
         notes.append(f"joint 2 starts at q1 = {row.start:.3f}, after joint 1 switches at "
                      f"q^s_1 = {row.switch[0]:.3f}, i.e. while joint 1 decelerates")
+    if ours.simulation is not None and not ours.simulation.holding_within_bounds:
+        bound = np.minimum(np.abs(bounds.upper), np.abs(bounds.lower))
+        worst = ", ".join(f"joint {i + 1} needs {v:.1f} (bound {b:g})"
+                          for i, (v, b) in enumerate(zip(ours.simulation.holding_max, bound)) if v > b)
+        notes.append(f"consistent with eq. (10), but a held joint's force leaves its bounds ({worst}); "
+                     "the paper does not consider holding forces: infeasible as a P-control here")
     if abs(ours.T - row.T) / row.T > T_TOLERANCE:
         consistent = False
         notes.append(f"T differs by {100 * (ours.T - row.T) / row.T:+.2f} % from the printed value")
@@ -92,7 +99,7 @@ def recompute_table1(compiled, *, shoot_config: ShootConfig = ShootConfig(),
         order = tuple(k - 1 for k in row.order)
         ours = shoot(compiled, order, (row.start,), config=shoot_config, simulator=sim)
         replay = sim.run(PControl(order, (row.start,), row.switch))
-        consistent, note = _note(row, ours, replay, eps)
+        consistent, note = _note(row, ours, replay, eps, compiled.model.bounds)
         rows.append(RowComparison(paper=row, ours=ours, replay=replay, T_rel_diff=(ours.T - row.T) / row.T,
                                   consistent=consistent, note=note))
     optimum = synthesize(compiled, config=synthesis_config)

@@ -171,24 +171,33 @@ def plot_motion(result: SimulationResult, model, path: Path, title: str = "") ->
 
 
 def plot_start_scan(result, model, path: Path) -> Path:
-    """T against the start value for each order (1-D scans; first start value otherwise)."""
+    """T against the start value for each order (the first start value of each order);
+    start values without a valid P-control are ticked along the bottom."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    for o in result.orders:
-        pts = [(k[0], T) for k, T in o.scan if k and np.isfinite(T)]
+    infeasible_label = "no valid P-control (e.g. holding force out of bounds)"
+    labelled = False
+    for k, o in enumerate(result.orders):
+        pts = sorted((key[0], T) for key, T in o.scan if key)
         if not pts:
             continue
-        pts.sort()
-        label = "order (" + ",".join(str(k + 1) for k in o.order) + ")"
-        ax.plot([p for p, _ in pts], [T for _, T in pts], ".-", label=label)
+        unit = _unit(model, o.order[0])[0]
+        label = "order (" + ",".join(str(j + 1) for j in o.order) + f"), p in {model.coordinates[o.order[0]]} [{unit}]"
+        good = [(p, T) for p, T in pts if np.isfinite(T)]
+        if good:
+            ax.plot([p for p, _ in good], [T for _, T in good], ".-", color=f"C{k}", label=label)
+        bad = [p for p, T in pts if not np.isfinite(T)]
+        if bad:
+            ax.plot(bad, np.zeros(len(bad)), "|", color=f"C{k}", ms=10, transform=ax.get_xaxis_transform(),
+                    label=None if labelled else infeasible_label)
+            labelled = True
         if o.success:
             ax.plot(o.start_values[0], o.T, "*", ms=12, color="C3")
-    first = result.orders[0].order[0] if result.orders else 0
-    ax.set_xlabel(f"start value p (coordinate of the first joint of the order) [{_unit(model, first)[0]}]")
+    ax.set_xlabel("start value p [rad or m: coordinate of the first joint of the order]")
     ax.set_ylabel("T [s]")
     ax.grid(alpha=0.3)
-    ax.legend()
-    ax.set_title(f"{model.name}: minimum time against start value")
+    ax.legend(fontsize=8)
+    ax.set_title(f"{model.name}: minimum time against start value (star: best per order)")
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
