@@ -85,3 +85,14 @@ def test_parallel_orders_give_the_same_optimum(compiled_models):
     assert [o.order for o in parallel.orders] == [o.order for o in serial.orders]
     for a, b in zip(serial.orders, parallel.orders):
         assert abs(a.T - b.T) < 1e-12 and a.start_values == b.start_values
+
+
+def test_table1_row2_needs_more_holding_force_than_the_bound(table1):
+    """Row 2, order (2,1), p = 1: joint 2 is held at q2 = 1 m while joint 1 turns with
+    I = J + m2 + 4 M = 690 kg m^2; the centrifugal load (m2 q2 + M (q2 + a)) q1dot^2 peaks at
+    297 * 2 * (600/690) * 1 rad = 516.5 N > 500 N: the row is flagged, not hidden."""
+    row2 = table1.rows[1]
+    expected = 297.0 * 2 * (600.0 / 690.0) * 1.0
+    assert abs(row2.ours.simulation.holding_max[1] - expected) < 1e-6 * expected
+    assert not row2.ours.simulation.holding_within_bounds
+    assert "leaves its bounds" in row2.note
