@@ -452,8 +452,19 @@ COMMANDS = {"derive": cmd_derive, "simulate": cmd_simulate, "shoot": cmd_shoot,
             "crosscheck": cmd_crosscheck, "bench": cmd_bench}
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block) and exit status 2."""
+
+    def error(self, message):
+        hint = ""
+        if "expected one argument" in message and any(f in message for f in ("--start", "--switch", "--order")):
+            hint = " (for negative values write the flag with '=', e.g. --switch=-0.6,1.1)"
+        print(f"{self.prog}: error: {message}{hint}", file=sys.stderr)
+        sys.exit(EXIT_BAD_INPUT)
+
+
 def make_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dyngen", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="dyngen", description=__doc__.splitlines()[0])
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = parser.add_subparsers(dest="command", required=True)
 
@@ -482,7 +493,8 @@ def _extend_parser(add) -> None:
     p = add("simulate", "simulate one P-control motion")
     p.add_argument("--order", help="start order, joints numbered from 1, e.g. 1,2 (default: 1..n)")
     p.add_argument("--start", help="start values p, one per joint after the first, e.g. 1.011")
-    p.add_argument("--switch", help="switching values q^s, one per joint, e.g. 1.151,0.326")
+    p.add_argument("--switch", help="switching values q^s, one per joint, e.g. 1.151,0.326 "
+                   "(negative values: --switch=-0.6,1.1)")
     p.add_argument("--plot", metavar="FILE", help="write q, qdot, R against t (PNG)")
     integrator(p)
 

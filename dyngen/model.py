@@ -96,8 +96,18 @@ class ManipulatorModel:
     bias: tuple[sp.Expr, ...] | None = None
     serial_arm: SerialArm | None = None
     limits: PositionLimits | None = None
+    joint_types: tuple[str, ...] | None = None
     description: str = ""
     source: str = "<python>"
+
+    @property
+    def joint_kinds(self) -> tuple[str, ...] | None:
+        """``revolute``/``prismatic`` per coordinate (given, or from the DH table); None if unknown."""
+        if self.joint_types is not None:
+            return self.joint_types
+        if self.serial_arm is not None:
+            return tuple(link.joint for link in self.serial_arm.links)
+        return None
 
     @property
     def n(self) -> int:
@@ -197,6 +207,12 @@ def validate_model(model: ManipulatorModel) -> None:
             problems.append(f"[equations].bias: expected {n} expressions")
     if model.generalized_forces is not None and len(model.generalized_forces) != n:
         problems.append(f"[energy].generalized_forces: expected {n} expressions, got {len(model.generalized_forces)}")
+    if model.joint_types is not None:
+        if len(model.joint_types) != n:
+            problems.append(f"[model].joints: expected {n} entries (one per coordinate), got {len(model.joint_types)}")
+        bad = [j for j in model.joint_types if j not in ("revolute", "prismatic")]
+        if bad:
+            problems.append(f"[model].joints: expected 'revolute' or 'prismatic', got {bad}")
     if model.serial_arm is not None and len(model.serial_arm.links) != n:
         problems.append(f"[serial_arm].links: expected {n} links (one per coordinate), got {len(model.serial_arm.links)}")
     allowed = set(_names(model.coordinates, model.parameters).values())
@@ -229,12 +245,13 @@ def _expressions(model: ManipulatorModel):
 def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameters: Mapping[str, float] | None = None,
                upper, lower, start, target, tolerance=None, kinetic=None, potential=None,
                generalized_forces=None, mass_matrix=None, bias=None, serial_arm: SerialArm | None = None,
-               limits: tuple[list[float], list[float]] | None = None, description: str = "",
-               source: str = "<python>") -> ManipulatorModel:
+               limits: tuple[list[float], list[float]] | None = None, joint_types=None,
+               description: str = "", source: str = "<python>") -> ManipulatorModel:
     """Build and validate a model from Python values (sympy expressions or strings).
 
     String expressions are parsed with :func:`dyngen.expressions.parse_expression`.
-    ``limits`` is ``(lower, upper)``. Raises :class:`dyngen.errors.ModelError`.
+    ``limits`` is ``(lower, upper)``; ``joint_types`` is ``revolute``/``prismatic`` per
+    coordinate (units rad or m, N m or N in reports). Raises :class:`dyngen.errors.ModelError`.
     """
     from .errors import ModelError
     from .expressions import ExpressionError, parse_expression
@@ -276,6 +293,7 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
         kinetic=kinetic_e, potential=potential_e, generalized_forces=q_forces, mass_matrix=mm, bias=bias_e,
         serial_arm=serial_arm,
         limits=None if limits is None else PositionLimits(lower=tuple(map(float, limits[0])), upper=tuple(map(float, limits[1]))),
+        joint_types=None if joint_types is None else tuple(joint_types),
         description=description, source=source)
     validate_model(model)
     return model
@@ -333,6 +351,9 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
         raise ModelError(f"{src}: [model].coordinates must be a list of names, got {coords!r}")
     n = len(coords)
     problems: list[str] = []
+    joints = m.get("joints")
+    if joints is not None and (not isinstance(joints, list) or not all(isinstance(j, str) for j in joints)):
+        raise ModelError(f"{src}: [model].joints must be a list of 'revolute'/'prismatic', got {joints!r}")
     params = section("parameters", required=False)
     for k, v in params.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
@@ -376,7 +397,8 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
         kwargs["serial_arm"] = _serial_arm_from_toml(section("serial_arm"), src)
     return make_model(name, coords, parameters={k: float(v) for k, v in params.items()},
                       upper=upper, lower=lower, start=start, target=target, tolerance=tol,
-                      limits=limits, description=str(m.get("description", "")), source=src, **kwargs)
+                      limits=limits, joint_types=joints, description=str(m.get("description", "")),
+                      source=src, **kwargs)
 
 
 def _serial_arm_from_toml(sec: dict, src: str) -> SerialArm:

@@ -31,7 +31,7 @@ def polar() -> ManipulatorModel:
     return make_model(
         "polar", ["q1", "q2"], parameters=POLAR_PARAMETERS, kinetic=POLAR_KINETIC, potential="0",
         upper=[600.0, 500.0], lower=[-600.0, -500.0], start=[0.0, 0.0], target=[2.0, 1.0],
-        tolerance=[0.01, 0.01], source="built-in polar",
+        tolerance=[0.01, 0.01], joint_types=["revolute", "prismatic"], source="built-in polar",
         description="Polar manipulator of the paper, eq. (10): rotation q1 (rad), radial position q2 (m)")
 
 
@@ -47,7 +47,8 @@ def cylindrical() -> ManipulatorModel:
         kinetic=POLAR_KINETIC + " + (m1 + m2 + M)*q3_dot**2/2", potential="(m1 + m2 + M)*g*q3",
         upper=[600.0, 500.0, 6000.0], lower=[-600.0, -500.0, -6000.0],
         start=[0.0, 0.0, 0.0], target=[2.0, 1.0, 0.5], tolerance=[0.01, 0.01, 0.01],
-        limits=([-math.pi, 0.0, 0.0], [math.pi, 1.2, 1.0]), source="built-in cylindrical",
+        limits=([-math.pi, 0.0, 0.0], [math.pi, 1.2, 1.0]), joint_types=["revolute", "prismatic", "prismatic"],
+        source="built-in cylindrical",
         description="Cylindrical manipulator of the paper's Fig. 3: q1 (rad), q2 (m), vertical q3 (m)")
 
 

@@ -14,17 +14,12 @@ from .simulate import SimulationResult
 
 
 def _unit(model, i: int) -> tuple[str, str]:
-    """(coordinate unit, force unit) of joint i: rad/N m for rotations, m/N for slides."""
-    prismatic = _is_prismatic(model, i)
-    return ("m", "N") if prismatic else ("rad", "N m")
-
-
-def _is_prismatic(model, i: int) -> bool:
-    if model.serial_arm is not None:
-        return model.serial_arm.links[i].joint == "prismatic"
-    if model.name in ("polar", "cylindrical"):
-        return i > 0
-    return False
+    """(coordinate unit, force unit) of joint i: rad and N m for revolute joints, m and N for
+    prismatic ones, "rad or m" when the model does not say (``[model].joints``)."""
+    kinds = model.joint_kinds
+    if kinds is None:
+        return "rad or m", "N m or N"
+    return ("m", "N") if kinds[i] == "prismatic" else ("rad", "N m")
 
 
 def simulation_json(result: SimulationResult, model) -> dict:

@@ -48,6 +48,8 @@ BAD_INPUTS = {
     "not positive definite": (("(m2 + M)*q2_dot**2/2", "(m2 - M - 10)*q2_dot**2/2"),
                               ["[energy].kinetic", "not positive definite"]),
     "toml syntax": (("[model]", "[model"), ["not valid TOML"]),
+    "joint kind": (('coordinates = ["q1", "q2"]', 'coordinates = ["q1", "q2"]\njoints = ["revolute", "ball"]'),
+                   ["[model].joints", "'ball'"]),
 }
 
 
