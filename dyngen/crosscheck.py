@@ -639,10 +639,12 @@ def _solve_fixed_once(model: ManipulatorModel, functions: ModelFunctions,
             for i in range(n):
                 if mv[i] == 0.0:
                     add(Rs[i, :], lo[i], up[i])          # holding force at the RK4 nodes
-        if lim_lo is not None and K > 1:
+        if K > 1:
             for i in range(n):
-                if mv[i] == 1.0:
-                    add(Xs[i, : K - 1], lim_lo[i], lim_hi[i])
+                if mv[i] == 1.0:  # eq. (4): sign_i qdot_i >= 0 at every RK4 node, not only at the ends
+                    add(signs[i] * Xs[n + i, : K - 1], 0.0, np.inf)
+                    if lim_lo is not None:
+                        add(Xs[i, : K - 1], lim_lo[i], lim_hi[i])
         x_prev = Xb[:, j]
 
     # Event conditions.

@@ -20,6 +20,9 @@ def test_fixed_structure_nlp_reproduces_synthesis(name, compiled_models):
                         config=CrosscheckConfig(solve_fixed_start=False))
     assert report.fixed is not None and report.fixed.success, report.fixed_reason or report.fixed.message
     assert abs(report.fixed.T - best.T) / best.T < 1e-6, f"NLP {report.fixed.T} vs synthesis {best.T}"
+    signs = np.asarray(compiled.model.task.signs)
+    fixed_qdot = report.fixed.trajectory.qdot
+    assert np.all(signs * fixed_qdot >= -1e-9), "the fixed-structure motion breaks eq. (4) (velocity signs)"
     free = report.free
     assert free is not None and free.success, free.message
     # within the discretization error of the free NLP (estimated from N and N/2 intervals)
