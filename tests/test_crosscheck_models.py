@@ -33,3 +33,21 @@ def test_fixed_structure_nlp_reproduces_synthesis(name, compiled_models):
     np.testing.assert_allclose(traj.qdot[-1], 0.0, atol=1e-6)
     assert np.all(traj.R <= np.asarray(model.bounds.upper) + 1e-6)
     assert np.all(traj.R >= np.asarray(model.bounds.lower) - 1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.ipopt
+def test_single_joint_shooting_nlps_and_closed_form_agree():
+    """I qddot = R, |R| <= 600, 0 -> 2 rad, I = 293: T = 2 sqrt(2 I / 600) by all three routes."""
+    from dyngen.build import build_model
+    from dyngen.model import make_model
+    from dyngen.shoot import shoot
+
+    compiled = build_model(make_model("single", ["q1"], parameters={"I": 293.0}, kinetic="I*q1_dot**2/2",
+                                      upper=[600.0], lower=[-600.0], start=[0.0], target=[2.0]))
+    T_exact = 2 * np.sqrt(2 * 293.0 / 600.0)
+    res = shoot(compiled, (0,), ())
+    assert abs(res.T - T_exact) < 1e-9
+    report = crosscheck(compiled.model, compiled.functions, res.control, res.simulation)
+    assert abs(report.fixed.T - T_exact) < 1e-6 * T_exact
+    assert abs(report.free.T - T_exact) < 1e-6 * T_exact
