@@ -126,6 +126,15 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, path) -> Path:
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_motion(result: SimulationResult, model, path: Path, title: str = "") -> Path:
     """q(t), qdot(t) and R(t) of every joint with the events marked (cf. the paper's Figs. 4-6)."""
     plt = _pyplot()
@@ -157,12 +166,7 @@ def plot_motion(result: SimulationResult, model, path: Path, title: str = "") ->
     if handles:
         axes[0, 0].legend(dict(zip(labels, handles)).values(), dict(zip(labels, handles)).keys(), fontsize=8)
     fig.suptitle(title or f"{model.name}: T = {result.T:.4f} s")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def plot_start_scan(result, model, path: Path) -> Path:
@@ -193,12 +197,7 @@ def plot_start_scan(result, model, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(f"{model.name}: minimum time against start value (star: best per order)")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(plt, fig, path)
 
 
 def sample(sim, control, T: float, count: int = 400) -> SimulationResult:
