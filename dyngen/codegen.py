@@ -99,14 +99,6 @@ def casadi_functions(eom: EquationsOfMotion) -> ModelFunctions:
     return closed_form
 
 
-def dynamics_form(functions: ModelFunctions, eom: EquationsOfMotion) -> str:
-    """``closed-form`` or ``articulated-body``: which form :func:`casadi_functions` chose."""
-    if eom.method != "recursive":
-        return "closed-form"
-    return "closed-form" if functions.held_dynamics.n_instructions() == \
-        closed_form_functions(eom).held_dynamics.n_instructions() else "articulated-body"
-
-
 def closed_form_functions(eom: EquationsOfMotion) -> ModelFunctions:
     """Functions from the sympy M and N (the closed form; the reference for serial arms)."""
     n = eom.n
@@ -205,7 +197,7 @@ def _manifest(eom: EquationsOfMotion, functions: ModelFunctions) -> dict:
         "n": eom.n,
         "coordinates": list(eom.model.coordinates),
         "method": eom.method,
-        "dynamics_form": dynamics_form(functions, eom),
+        "dynamics_form": functions.form,
         "casadi_version": ca.__version__,
         "generator_version": GENERATOR_VERSION,
         "functions": {f.name(): {"inputs": [f.name_in(i) for i in range(f.n_in())],

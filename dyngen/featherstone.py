@@ -265,7 +265,7 @@ def serial_arm_functions(name: str, arm: SerialArm) -> ModelFunctions:
     kinetic, potential = energy(arm, q, qdot)
     energy_f = ca.Function(f"{name}_energy", [q, qdot], [kinetic, potential],
                            ["q", "qdot"], ["kinetic", "potential"], opts)
-    return ModelFunctions(mass_matrix, bias, forward, inverse, held, energy_f)
+    return ModelFunctions(mass_matrix, bias, forward, inverse, held, energy_f, form="articulated-body")
 
 
 # --- the recursions --------------------------------------------------------------------

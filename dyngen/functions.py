@@ -29,6 +29,7 @@ class ModelFunctions:
     inverse_dynamics: ca.Function
     held_dynamics: ca.Function
     energy: ca.Function | None = None
+    form: str = "closed-form"  # or "articulated-body" (recursive algorithms, serial arms)
 
     def all(self) -> list[ca.Function]:
         """The functions in code-generation order."""
