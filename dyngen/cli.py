@@ -100,6 +100,7 @@ def cmd_derive(args) -> int:
         "coordinates": list(eom.model.coordinates),
         "velocities": [str(u) for u in eom.u],
         "method": eom.method,
+        "dynamics_form": compiled.functions.form,
         "mass_matrix": printed.mass_matrix,
         "bias": printed.bias,
         "subexpressions": [{"name": k, "expression": v} for k, v in printed.subexpressions],
@@ -112,7 +113,8 @@ def cmd_derive(args) -> int:
     if args.json:
         emit_json(doc)
         return 0
-    print(f"model {doc['model']} ({eom.method}): coordinates {', '.join(doc['coordinates'])}")
+    print(f"model {doc['model']} (derived by {eom.method}; compiled in {compiled.functions.form} form): "
+          f"coordinates {', '.join(doc['coordinates'])}")
     if doc["parameters"]:
         print("parameters: " + ", ".join(f"{k} = {v:g}" for k, v in doc["parameters"].items()))
     print("M(q) qddot + N(q, qdot) = R")
