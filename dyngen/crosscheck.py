@@ -10,9 +10,9 @@ Two NLPs, independent of the shooting route of eq. (8):
    integrated with K fixed RK4 substeps of the held dynamics (held joints: qddot_i = 0 and
    R_i = the holding force). Constraints: continuity, qdot_i = 0 at the stop of joint i,
    q = q^f at the end, holding forces inside the bounds at every RK4 node of a held phase,
-   position limits (if any) at every node, sign_i qdot_i >= 0 (eq. 4) at the phase
-   boundaries, zero duration between a stop and a start "at that stop" (DESIGN.md
-   section 2). Start and switching values are free by default
+   position limits (if any) and sign_i qdot_i >= 0 (eq. 4) of the moving joints at every
+   node and phase boundary, zero duration between a stop and a start "at that stop"
+   (docs/DESIGN.md section 2). Start and switching values are free by default
    (a start or a switch is only a change of mode), so the optimum is the best P-control
    with this event sequence: the P0 time of the order. With the start values fixed the NLP
    is the shooting equation F(q^s) = q^f; with start and switching values fixed it is a

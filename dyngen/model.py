@@ -300,7 +300,7 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
 
 
 def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
-    """Read a model TOML file (format in DESIGN.md section 3) and validate it.
+    """Read a model TOML file (format in docs/DESIGN.md section 3) and validate it.
 
     Raises :class:`dyngen.errors.ModelError` with a one-line message naming file, field and
     problem.

@@ -23,7 +23,7 @@ def _unit(model, i: int) -> tuple[str, str]:
 
 
 def simulation_json(result: SimulationResult, model) -> dict:
-    """The ``simulate`` keys of DESIGN.md section 3."""
+    """The ``simulate`` keys of docs/DESIGN.md section 3."""
     return {
         "status": result.status.name.lower(),
         "message": result.message,

@@ -1,4 +1,4 @@
-"""Simulation of one P-control motion (DESIGN.md section 2) in the model's compiled C.
+"""Simulation of one P-control motion (docs/DESIGN.md section 2) in the model's compiled C.
 
 The loop (DOP853 integration, event location on the dense output, mode changes) runs in
 the generated ``<model>_psim.c`` (template ``templates/c/MODEL_psim.c.jinja``); Python makes
