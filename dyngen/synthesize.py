@@ -174,10 +174,10 @@ def _minimize_1d(search: _OrderSearch, p: list[float], i: int, tol: float) -> tu
     res = minimize_scalar(lambda v: min(search.T(with_value(v)), INFEASIBLE_T), bounds=(lo, hi),
                           method="bounded", options={"xatol": tol})
     v = float(res.x)
-    if search.T(with_value(a)) <= search.T(with_value(v)):
-        return a, "boundary minimum (simultaneous start)"
-    if search.T(with_value(b)) <= search.T(with_value(v)):
-        return b, "boundary minimum (start at the previous joint's stop)"
+    start_end, stop_end = search.ranges[i]  # q^0 and q^f of the previous joint in the order
+    for end, how in ((start_end, "simultaneous start"), (stop_end, "start at the previous joint's stop")):
+        if search.T(with_value(end)) <= search.T(with_value(v)):
+            return end, f"boundary minimum ({how})"
     return v, "smooth minimum (bounded Brent)"
 
 
