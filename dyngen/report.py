@@ -96,6 +96,9 @@ def print_order_table(result, model) -> None:
         order = "(" + ",".join(str(k + 1) for k in o.order) + ")"
         T = f"{o.T:.6f}" if np.isfinite(o.T) else "-"
         print(f"{order:>10} {fmt(o.start_values):>18} {fmt(o.switch_values):>26} {fmt(o.final):>26} {T:>10}  {o.status}")
+    for o in result.orders:
+        if not o.success:
+            print(f"  order ({','.join(str(k + 1) for k in o.order)}): {o.message}")
     if result.best is None:
         print("no P-control exists for this task (every order is infeasible)")
         return
