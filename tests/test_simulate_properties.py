@@ -1,0 +1,37 @@
+"""Property-based: the compiled simulator and the scipy reference agree on any valid
+P-control of the paper's polar model (hypothesis draws order, start and switch values)."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dyngen.derive import derive
+from dyngen.models import get_model
+from dyngen.reference import lambdify_held_dynamics, reference_simulate
+from dyngen.simulate import PControl, SimulationStatus, Simulator
+
+fractions = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(order=st.permutations([0, 1]), start=fractions, s1=st.floats(0.05, 0.95), s2=st.floats(0.05, 0.95))
+def test_compiled_equals_reference_on_polar(compiled_models, order, start, s1, s2):
+    compiled = compiled_models("polar")
+    model = compiled.model
+    q0, qf = np.asarray(model.task.start), np.asarray(model.task.target)
+    first = order[0]
+    control = PControl(tuple(order), (float(q0[first] + start * (qf[first] - q0[first])),),
+                       (float(q0[0] + s1 * (qf[0] - q0[0])), float(q0[1] + s2 * (qf[1] - q0[1]))))
+    ours = Simulator(compiled).run(control)
+    M, N = derive(model).numeric()
+    ref = reference_simulate(lambdify_held_dynamics(M, N, model.q, model.u), model, control)
+    assert ours.status is ref.status
+    if ours.status in (SimulationStatus.SUCCESS, SimulationStatus.HOLDING_INFEASIBLE):
+        np.testing.assert_allclose(ours.final, ref.final, atol=1e-8)
+        assert abs(ours.T - ref.T) < 1e-8
+        times = {(e.joint, e.kind): e.t for e in ours.events}
+        ref_times = {(e.joint, e.kind): e.t for e in ref.events}
+        assert times.keys() == ref_times.keys()
+        for key, t in times.items():
+            assert abs(t - ref_times[key]) < 1e-8, key
