@@ -226,12 +226,38 @@ def _segment(st: _State, dyn: HeldDynamics, t: float, y: np.ndarray, opts: dict)
         return np.concatenate([np.where(moving != 0.0, x[n:], 0.0), qddot])
 
     evs = _event_functions(st)
+    c = st.control
+    start_in_regime_ii = 0 < st.k_next < len(c.order) and st.mode[c.order[st.k_next - 1]] == REGIME_II
     sol = solve_ivp(rhs, (t, opts["t_max"]), y, method="DOP853", rtol=opts["rtol"],
                     atol=opts["atol"], events=[g for g, _, _ in evs] or None,
-                    dense_output=opts["dense"])
+                    dense_output=opts["dense"] or start_in_regime_ii)
     fired = [(kind, joint) for (g, kind, joint), te in zip(evs, sol.t_events or [])
              if len(te)] if sol.status == 1 else []
-    return sol, fired
+    return _missed_start(st, sol, fired, t)
+
+
+def _missed_start(st: _State, sol, fired, t0: float):
+    """A start value passed shortly before the previous joint's stop can be stepped over:
+    inside one step q_p rises past p, the joint stops, and the free solution falls back, so
+    the event function changes sign twice and solve_ivp sees none. q_p is monotone up to
+    its stop, so the start is found on the dense output between t0 and the stop."""
+    c, s = st.control, st.sign
+    if not (0 < st.k_next < len(c.order)) or sol.status != 1 or sol.sol is None:
+        return sol, fired
+    p, v = c.order[st.k_next - 1], c.start_values[st.k_next - 1]
+    if ("stop", p) not in fired or ("start", c.order[st.k_next]) in fired or v == st.model.task.target[p]:
+        return sol, fired
+    t1 = float(sol.t[-1])
+    if not s[p] * (sol.y[p, -1] - v) > 0.0:
+        return sol, fired
+    from scipy.optimize import brentq
+
+    g = lambda tt: s[p] * (sol.sol(tt)[p] - v)  # noqa: E731
+    t_start = brentq(g, t0, t1, xtol=1e-15, rtol=4 * np.finfo(float).eps) if g(t0) < 0.0 else t0
+    y_start = sol.sol(t_start)
+    keep = sol.t <= t_start
+    sol.t, sol.y = np.append(sol.t[keep], t_start), np.column_stack([sol.y[:, keep], y_start])
+    return sol, [("start", c.order[st.k_next])]
 
 
 def reference_simulate(held_dynamics: HeldDynamics, model: Any, control: PControl, *,

@@ -3,7 +3,7 @@ P-control of the paper's polar model (hypothesis draws order, start and switch v
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from dyngen.derive import derive
@@ -16,6 +16,9 @@ fractions = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
 
 @settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(order=st.permutations([0, 1]), start=fractions, s1=st.floats(0.05, 0.95), s2=st.floats(0.05, 0.95))
+# found by hypothesis: p = 1.75 passed just before joint 1 stops, inside one step of the
+# reference's solve_ivp (the event function changes sign twice there)
+@example(order=[0, 1], start=0.875, s1=0.46875, s2=0.5)
 def test_compiled_equals_reference_on_polar(compiled_models, order, start, s1, s2):
     compiled = compiled_models("polar")
     model = compiled.model
