@@ -228,12 +228,48 @@ def _segment(st: _State, dyn: HeldDynamics, t: float, y: np.ndarray, opts: dict)
     evs = _event_functions(st)
     c = st.control
     start_in_regime_ii = 0 < st.k_next < len(c.order) and st.mode[c.order[st.k_next - 1]] == REGIME_II
+    limits_in_regime_ii = st.model.limits is not None and REGIME_II in st.mode
     sol = solve_ivp(rhs, (t, opts["t_max"]), y, method="DOP853", rtol=opts["rtol"],
                     atol=opts["atol"], events=[g for g, _, _ in evs] or None,
-                    dense_output=opts["dense"] or start_in_regime_ii)
+                    dense_output=opts["dense"] or start_in_regime_ii or limits_in_regime_ii)
     fired = [(kind, joint) for (g, kind, joint), te in zip(evs, sol.t_events or [])
              if len(te)] if sol.status == 1 else []
+    sol, fired = _missed_limit(st, sol, fired, t)
     return _missed_start(st, sol, fired, t)
+
+
+def _truncate(sol, t_event: float):
+    """Cut a segment's solution at t_event (on its dense output)."""
+    y_event = sol.sol(t_event)
+    keep = sol.t <= t_event
+    sol.t, sol.y = np.append(sol.t[keep], t_event), np.column_stack([sol.y[:, keep], y_event])
+    return sol
+
+
+def _first_crossing(g, t0: float, t1: float) -> float:
+    """The root of g on [t0, t1] with g(t0) < 0 <= g(t1) (t0 if g(t0) >= 0)."""
+    from scipy.optimize import brentq
+
+    return brentq(g, t0, t1, xtol=1e-15, rtol=4 * np.finfo(float).eps) if g(t0) < 0.0 else t0
+
+
+def _missed_limit(st: _State, sol, fired, t0: float):
+    """A limit passed just before a joint's stop can be stepped over in the same way as a
+    start value (see :func:`_missed_start`); check the stopping joint's limits at its stop."""
+    limits = st.model.limits
+    if limits is None or sol.status != 1 or sol.sol is None:
+        return sol, fired
+    for kind, i in fired:
+        if kind != "stop":
+            continue
+        lo, hi = limits.lower[i], limits.upper[i]
+        qi = sol.y[i, -1]
+        if lo <= qi <= hi:
+            continue
+        bound = hi if qi > hi else lo
+        g = (lambda tt: sol.sol(tt)[i] - bound) if qi > hi else (lambda tt: bound - sol.sol(tt)[i])
+        return _truncate(sol, _first_crossing(g, t0, float(sol.t[-1]))), [("limit", i)]
+    return sol, fired
 
 
 def _missed_start(st: _State, sol, fired, t0: float):
@@ -247,17 +283,10 @@ def _missed_start(st: _State, sol, fired, t0: float):
     p, v = c.order[st.k_next - 1], c.start_values[st.k_next - 1]
     if ("stop", p) not in fired or ("start", c.order[st.k_next]) in fired or v == st.model.task.target[p]:
         return sol, fired
-    t1 = float(sol.t[-1])
     if not s[p] * (sol.y[p, -1] - v) > 0.0:
         return sol, fired
-    from scipy.optimize import brentq
-
-    g = lambda tt: s[p] * (sol.sol(tt)[p] - v)  # noqa: E731
-    t_start = brentq(g, t0, t1, xtol=1e-15, rtol=4 * np.finfo(float).eps) if g(t0) < 0.0 else t0
-    y_start = sol.sol(t_start)
-    keep = sol.t <= t_start
-    sol.t, sol.y = np.append(sol.t[keep], t_start), np.column_stack([sol.y[:, keep], y_start])
-    return sol, [("start", c.order[st.k_next])]
+    t_start = _first_crossing(lambda tt: s[p] * (sol.sol(tt)[p] - v), t0, float(sol.t[-1]))
+    return _truncate(sol, t_start), [("start", c.order[st.k_next])]
 
 
 def reference_simulate(held_dynamics: HeldDynamics, model: Any, control: PControl, *,
@@ -324,6 +353,7 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
         if sol.status != 1:
             _end(st, t, y)
             return SimulationStatus.NO_STOP if sol.status == 0 else SimulationStatus.NON_FINITE
+        _snap_event_coordinates(st, fired, y)
         for kind, joint in fired:
             if kind in ("stall", "limit"):
                 _end(st, t, y)
@@ -338,6 +368,18 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
         status = _instant(st, t, y, dyn)
     _end(st, t, y)
     return status
+
+
+def _snap_event_coordinates(st: _State, fired, y: np.ndarray) -> None:
+    """Put the coordinate of a located start or switch exactly on its value, so every other
+    condition on the same coordinate at that instant (a switch value equal to a start value)
+    is seen as reached too, as in the compiled simulator."""
+    c = st.control
+    for kind, joint in fired:
+        if kind == "switch":
+            y[joint] = c.switch_values[joint]
+        elif kind == "start" and st.k_next > 0:
+            y[c.order[st.k_next - 1]] = c.start_values[st.k_next - 1]
 
 
 def _end(st: _State, t: float, y: np.ndarray) -> None:

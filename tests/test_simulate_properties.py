@@ -11,7 +11,9 @@ from dyngen.models import get_model
 from dyngen.reference import lambdify_held_dynamics, reference_simulate
 from dyngen.simulate import PControl, SimulationStatus, Simulator
 
-fractions = st.floats(min_value=0.0, max_value=1.0, allow_nan=False)
+# start values up to 99 % of the travel: closer to the previous joint's stop the start time
+# is a near-tangent root (q ~ q^f - c (t_f - t)^2), defined only to sqrt(tolerance) in time
+fractions = st.floats(min_value=0.0, max_value=0.99, allow_nan=False)
 
 
 @settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
