@@ -14,6 +14,19 @@ from dyngen.simulate import PControl, SimulationStatus, Simulator
 fractions = st.floats(min_value=0.0, max_value=0.99, allow_nan=False)
 
 
+def assert_same_motion(ours, ref, tol: float = 1e-8) -> None:
+    """Same status; where the motion completes, F, T and every event time within tol."""
+    assert ours.status is ref.status
+    if ours.status in (SimulationStatus.SUCCESS, SimulationStatus.HOLDING_INFEASIBLE):
+        np.testing.assert_allclose(ours.final, ref.final, atol=tol)
+        assert abs(ours.T - ref.T) < tol
+        times = {(e.joint, e.kind): e.t for e in ours.events}
+        ref_times = {(e.joint, e.kind): e.t for e in ref.events}
+        assert times.keys() == ref_times.keys()
+        for key, t in times.items():
+            assert abs(t - ref_times[key]) < tol, key
+
+
 @settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(order=st.permutations([0, 1]), start=fractions, s1=st.floats(0.05, 0.95), s2=st.floats(0.05, 0.95))
 # found by hypothesis: p = 1.75 passed just before joint 1 stops, inside one step of the
@@ -29,15 +42,7 @@ def test_compiled_equals_reference_on_polar(compiled_models, order, start, s1, s
     ours = Simulator(compiled).run(control)
     M, N = compiled.eom.numeric()  # the sympy equations (independent of the CasADi/C path)
     ref = reference_simulate(lambdify_held_dynamics(M, N, model.q, model.u), model, control)
-    assert ours.status is ref.status
-    if ours.status in (SimulationStatus.SUCCESS, SimulationStatus.HOLDING_INFEASIBLE):
-        np.testing.assert_allclose(ours.final, ref.final, atol=1e-8)
-        assert abs(ours.T - ref.T) < 1e-8
-        times = {(e.joint, e.kind): e.t for e in ours.events}
-        ref_times = {(e.joint, e.kind): e.t for e in ref.events}
-        assert times.keys() == ref_times.keys()
-        for key, t in times.items():
-            assert abs(t - ref_times[key]) < 1e-8, key
+    assert_same_motion(ours, ref)
 
 
 @settings(max_examples=40, deadline=None, derandomize=True,
@@ -59,12 +64,4 @@ def test_compiled_equals_reference_with_gravity_and_limits(compiled_models, name
     ours = Simulator(compiled).run(control)
     M, N = compiled.eom.numeric()  # the sympy equations (independent of the CasADi/C path)
     ref = reference_simulate(lambdify_held_dynamics(M, N, model.q, model.u), model, control)
-    assert ours.status is ref.status
-    if ours.status in (SimulationStatus.SUCCESS, SimulationStatus.HOLDING_INFEASIBLE):
-        np.testing.assert_allclose(ours.final, ref.final, atol=1e-8)
-        assert abs(ours.T - ref.T) < 1e-8
-        times = {(e.joint, e.kind): e.t for e in ours.events}
-        ref_times = {(e.joint, e.kind): e.t for e in ref.events}
-        assert times.keys() == ref_times.keys()
-        for key, t in times.items():
-            assert abs(t - ref_times[key]) < 1e-8, key
+    assert_same_motion(ours, ref)
