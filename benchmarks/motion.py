@@ -3,7 +3,7 @@
 The baseline is the pure-scipy reference simulator (:func:`dyngen.reference.reference_simulate`):
 ``solve_ivp(method="DOP853")`` with terminal events over a right-hand side lambdified from
 sympy (:func:`dyngen.reference.lambdify_held_dynamics`), one ``solve_ivp`` call per segment
-between events: the simulator a user writes with scipy. :class:`ReferenceSimulator` lets
+between events: the simulator a user writes with scipy. :func:`reference_simulator` lets
 dyngen's own shooting and synthesis code run on it, so both sides use the same algorithm
 and differ only in the simulator.
 """
@@ -19,36 +19,17 @@ from .common import BenchResult, Context, Headline, Table, fmt_float, fmt_sample
 from .timing import Sample, interleaved, python_block, ratio, ratio_of_values
 
 
-class ReferenceSimulator:
-    """The scipy reference behind the interface shooting uses (``final``, ``run``, ``t_stop``)."""
+def reference_simulator(compiled, rtol: float, atol: float):
+    """The scipy reference backend (:class:`dyngen.reference.ReferenceSimulator`) over a
+    right-hand side lambdified from sympy: dyngen's shooting and synthesis run on it through
+    the simulator protocol, so both sides use the same algorithm and differ only in the
+    simulator. Its ``simulations`` attribute counts the simulations."""
+    from dyngen.reference import ReferenceSimulator, lambdify_held_dynamics
+    from dyngen.simulate import SimulateConfig
 
-    def __init__(self, compiled, rtol: float, atol: float):
-        from dyngen.reference import lambdify_held_dynamics
-
-        M, N = compiled.eom.numeric()
-        self.model, self.n = compiled.model, compiled.model.n
-        self.dynamics = lambdify_held_dynamics(M, N, compiled.eom.q, compiled.eom.u)
-        self.rtol, self.atol = rtol, atol
-        self.F, self.t_stop = np.zeros(self.n), np.zeros(self.n)
-        self.simulations = 0
-
-    def run(self, control, sample_times=None):
-        from dyngen.reference import reference_simulate
-
-        self.simulations += 1
-        return reference_simulate(self.dynamics, self.model, control, rtol=self.rtol, atol=self.atol,
-                                  sample_times=sample_times)
-
-    def final(self, order, start_values, switch_values):
-        from dyngen.simulate import STATUS_CODES, PControl
-
-        result = self.run(PControl(tuple(order), tuple(start_values), tuple(float(v) for v in switch_values)))
-        self.F[:] = result.final
-        self.t_stop[:] = result.T
-        for event in result.events:
-            if event.kind == "stop":
-                self.t_stop[event.joint] = event.t
-        return STATUS_CODES.index(result.status), self.F, result.T
+    M, N = compiled.eom.numeric()
+    dynamics = lambdify_held_dynamics(M, N, compiled.eom.q, compiled.eom.u)
+    return ReferenceSimulator(compiled, SimulateConfig(rtol=rtol, atol=atol), dynamics=dynamics)
 
 
 def _control(problem: dict):
@@ -69,7 +50,7 @@ def run_simulate(problem: dict, ctx: Context, res: BenchResult) -> None:
     res.inputs.update({"model": compiled.model.name, "order (0-based)": control.order,
                        "start values": control.start_values, "switch values": control.switch_values,
                        "rtol": rtol, "atol": atol, "accuracy reference": f"scipy reference at rtol = atol = {tight:g}"})
-    ref = ReferenceSimulator(compiled, rtol, atol)
+    ref = reference_simulator(compiled, rtol, atol)
     sim = Simulator(compiled, SimulateConfig(rtol=rtol, atol=atol))
     contenders = {
         "scipy reference (solve_ivp DOP853 + events)": python_block(lambda: ref.run(control)),
@@ -79,7 +60,7 @@ def run_simulate(problem: dict, ctx: Context, res: BenchResult) -> None:
     }
     ctx.log(f"{res.name}: timing")
     samples = interleaved(contenders, s.repeats, s.target)
-    truth = ReferenceSimulator(compiled, tight, tight).run(control)
+    truth = reference_simulator(compiled, tight, tight).run(control)
     tight_compiled = Simulator(compiled, SimulateConfig(rtol=tight, atol=tight)).run(control)
     results = {"scipy reference (solve_ivp DOP853 + events)": ref.run(control), "compiled Simulator.run": sim.run(control),
                "compiled Simulator.final": sim.run(control)}
@@ -137,7 +118,7 @@ def run_shoot(problem: dict, ctx: Context, res: BenchResult) -> None:
         return solve
 
     contenders = {name: python_block(solver(name, cfg)) for name, cfg in configs.items()}
-    ref = ReferenceSimulator(compiled, rtol, rtol)
+    ref = reference_simulator(compiled, rtol, rtol)
     ref_name = "Newton, scipy reference"
     contenders[ref_name] = python_block(solver(ref_name, configs["Newton, compiled"], ref))
     ctx.log(f"{res.name}: timing")
@@ -174,7 +155,7 @@ def run_shoot(problem: dict, ctx: Context, res: BenchResult) -> None:
 
 # ---------------------------------------------------------------------------- synthesize
 
-def _reference_synthesis(compiled, config, ref: ReferenceSimulator, orders) -> tuple[float, int, float]:
+def _reference_synthesis(compiled, config, ref, orders) -> tuple[float, int, float]:
     """The same order-by-order search on the reference simulator: (seconds, simulations, best T)."""
     from dyngen.synthesize import optimize_order
 
@@ -184,7 +165,7 @@ def _reference_synthesis(compiled, config, ref: ReferenceSimulator, orders) -> t
     return time.perf_counter() - t0, sum(r.simulations for r in results), best
 
 
-def _seconds_per_reference_simulation(compiled, best, config, ref: ReferenceSimulator, solves: int) -> list[float]:
+def _seconds_per_reference_simulation(compiled, best, config, ref, solves: int) -> list[float]:
     """Seconds per simulation of ``solves`` Newton shooting solves on the reference simulator,
     at start values spread between the P0 optimum and the middle of each range."""
     from dyngen.shoot import shoot
@@ -229,7 +210,7 @@ def run_synthesize(problem: dict, ctx: Context, res: BenchResult) -> None:
         res.status, res.reason = "unavailable", "the synthesis found no P-control"
         return
     sims = out["result"].simulations
-    ref = ReferenceSimulator(compiled, config.shoot.simulate.rtol, config.shoot.simulate.atol)
+    ref = reference_simulator(compiled, config.shoot.simulate.rtol, config.shoot.simulate.atol)
     ctx.log(f"{res.name}: reference seconds per simulation")
     per = _seconds_per_reference_simulation(compiled, best, config, ref, problem.get("sample_solves", 3))
     estimate = [p * sims for p in per]

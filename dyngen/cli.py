@@ -160,38 +160,27 @@ def _simulate_config(args):
 
 
 def _control_args(args, compiled, need_switch: bool):
-    """--order, --start (and --switch) in 1-based CLI terms -> 0-based values."""
-    from .synthesize import moving_joints
+    """--order, --start (and --switch) in 1-based CLI terms -> 0-based values, checked by
+    the one validator of a control (:func:`dyngen.pcontrol.validate_control`)."""
+    from .pcontrol import ControlNames, PControl, moving_joints, validate_control
 
     model = compiled.model
-    moving = moving_joints(model)
-    order = parse_order(args.order) if args.order else moving
-    if sorted(order) != sorted(moving):
-        raise CliError(f"--order {args.order}: must be a permutation of the moving joints "
-                       f"{','.join(str(k + 1) for k in moving)} (numbered from 1)")
+    order = parse_order(args.order) if args.order else moving_joints(model)
     if args.start is None:
         if len(order) > 1:
             raise CliError(f"--start: {len(order) - 1} start value(s) needed for order {args.order}")
         start = ()
     else:
         start = parse_floats(args.start, "--start")
-    if len(start) != max(len(order) - 1, 0):
-        raise CliError(f"--start: expected {len(order) - 1} value(s) (one per joint after the first), got {len(start)}")
     switch = None
     if need_switch:
         if args.switch is None:
             raise CliError("--switch: switching values q^s are required (one per joint)")
         switch = parse_floats(args.switch, "--switch")
-        if len(switch) != model.n:
-            raise CliError(f"--switch: expected {model.n} values (one per joint), got {len(switch)}")
-    q0, qf = model.task.start, model.task.target
-    checks = [("--start", order[k], v) for k, v in enumerate(start)]
-    checks += [("--switch", j, switch[j]) for j in moving] if switch else []
-    for flag, joint, value in checks:
-        lo, hi = sorted((q0[joint], qf[joint]))
-        if not lo <= value <= hi:
-            raise CliError(f"{flag}: value {value} of joint {joint + 1} is outside its travel [{lo}, {hi}]")
-    return order, start, switch
+    names = ControlNames(order="--order", start_values="--start", switch_values="--switch", base=1)
+    validate_control(model, PControl(tuple(order), start, switch or ()), names=names, error=CliError,
+                     check_switch=need_switch)
+    return tuple(order), start, switch
 
 
 def cmd_simulate(args) -> int:

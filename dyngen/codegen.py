@@ -11,19 +11,24 @@ import hashlib
 import json
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
 import sympy as sp
 
-from ._templating import output_name, render_template
+from ._templating import TEMPLATE_DIR, output_name, render_template
 from .derive import EquationsOfMotion, postorder
 from .errors import CodegenError
 from .functions import ModelFunctions, build_functions
+from .pcontrol.abi import abi_context
+from .pcontrol.integrators import DEFAULT_METHOD, INTEGRATORS
 
-GENERATOR_VERSION = "1"  # bump when the generated code changes for the same model
-TEMPLATES = ("c/MODEL_model.h.jinja", "c/MODEL_psim.c.jinja")
+GENERATOR_VERSION = "2"  # bump when the generated code changes for the same model
+#: Per-model templates (sizes and function names only, never the task).
+TEMPLATES = ("c/dyngen_model.h.jinja",)
+#: The static P-control driver, copied as it is into every build.
+DRIVER = "c/dyngen_pcontrol.c"
 
 _UNARY = {
     sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.asin: ca.asin, sp.acos: ca.acos,
@@ -119,34 +124,46 @@ def closed_form_functions(eom: EquationsOfMotion) -> ModelFunctions:
 
 @dataclass(frozen=True)
 class GeneratedSources:
-    """C sources of one model, in memory: file name -> text."""
+    """C sources of one model, in memory: file name -> text.
+
+    ``files`` are the model's own (CasADi code, ``dyngen_model.h``, manifest; checked in
+    under ``generated/<model>/``); ``runtime`` the model-independent simulator sources (the
+    static driver and the headers rendered from Python tables, :func:`runtime_sources`).
+    """
 
     name: str
     files: dict[str, str]
     casadi_version: str
     seconds: float
+    runtime: dict[str, str] = field(default_factory=dict)
+
+    def _all(self) -> dict[str, str]:
+        return {**self.runtime, **self.files}
 
     @property
     def content_hash(self) -> str:
         """sha256 over file names and contents (the build cache key's main part)."""
         h = hashlib.sha256()
-        for fname in sorted(self.files):
-            h.update(fname.encode() + b"\0" + self.files[fname].encode() + b"\0")
+        every = self._all()
+        for fname in sorted(every):
+            h.update(fname.encode() + b"\0" + every[fname].encode() + b"\0")
         return h.hexdigest()
 
-    def write(self, directory: Path) -> list[Path]:
-        """Write every file into ``directory`` (created); returns the paths."""
+    def write(self, directory: Path, runtime: bool = True) -> list[Path]:
+        """Write the files into ``directory`` (created), with the runtime sources unless
+        ``runtime`` is False (the golden copy); returns the paths."""
         directory.mkdir(parents=True, exist_ok=True)
         paths = []
-        for fname in sorted(self.files):
+        every = self._all() if runtime else self.files
+        for fname in sorted(every):
             path = directory / fname
-            path.write_text(self.files[fname])
+            path.write_text(every[fname])
             paths.append(path)
         return paths
 
     @property
     def c_files(self) -> list[str]:
-        return sorted(f for f in self.files if f.endswith(".c"))
+        return sorted(f for f in self._all() if f.endswith(".c"))
 
 
 def generate(eom: EquationsOfMotion, functions: ModelFunctions) -> GeneratedSources:
@@ -170,24 +187,34 @@ def generate(eom: EquationsOfMotion, functions: ModelFunctions) -> GeneratedSour
         files[output_name(template, name)] = render_template(template, context)
     files["manifest.json"] = json.dumps(_manifest(eom, functions), indent=2, sort_keys=True) + "\n"
     return GeneratedSources(name=name, files=files, casadi_version=ca.__version__,
-                            seconds=time.perf_counter() - t0)
+                            seconds=time.perf_counter() - t0, runtime=runtime_sources())
+
+
+def runtime_sources(method: str = DEFAULT_METHOD) -> dict[str, str]:
+    """The model-independent simulator sources: the ABI header and the integrator header,
+    rendered from the Python tables of :mod:`dyngen.pcontrol`, and the static driver."""
+    integrator = INTEGRATORS[method]
+    return {
+        "dyngen_abi.h": render_template("c/dyngen_abi.h.jinja", abi_context()),
+        "dyngen_integrator.h": render_template(integrator.template, integrator.context()),
+        Path(DRIVER).name: (TEMPLATE_DIR / DRIVER).read_text(),
+    }
 
 
 def _template_context(eom: EquationsOfMotion, functions: ModelFunctions) -> dict:
-    model, held = eom.model, functions.held_dynamics
+    """Context of the per-model templates: sizes and function names (no task, no bounds)."""
+    model = eom.model
+    prefix = f"{model.name}_"
     return {
         "name": model.name,
         "n": eom.n,
         "coordinates": list(model.coordinates),
         "casadi_header": f"{model.name}_casadi.h",
-        "held_function": held.name(),
-        "sz_arg": int(held.sz_arg()), "sz_res": int(held.sz_res()),
-        "sz_iw": int(held.sz_iw()), "sz_w": int(held.sz_w()),
-        "functions": [{"name": f.name(), "sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
+        "held_function": functions.held_dynamics.name(),
+        "mass_function": functions.mass_matrix.name(),
+        "functions": [{"name": f.name(), "macro": f.name().removeprefix(prefix).upper(),
+                       "sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()),
                        "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w())} for f in functions.all()],
-        "upper": list(model.bounds.upper), "lower": list(model.bounds.lower),
-        "start": list(model.task.start), "target": list(model.task.target),
-        "generator_version": GENERATOR_VERSION,
     }
 
 

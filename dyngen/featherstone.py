@@ -210,8 +210,8 @@ def hybrid_aba(arm: SerialArm, q, qd, tau, moving) -> tuple[SX, SX, SX]:
     Parameters
     ----------
     moving : casadi.SX (n x 1) or sequence
-        1.0 for a moving joint (its force ``tau_i`` is given), 0.0 for a held one
-        (qdd_i = 0, its force unknown).
+        sign_i (+1.0 or -1.0; 1.0 also works) for a moving joint (its force ``tau_i``
+        is given), 0.0 for a held one (qdd_i = 0, its force unknown); the mask is moving**2.
 
     Returns
     -------
@@ -227,6 +227,7 @@ def hybrid_aba(arm: SerialArm, q, qd, tau, moving) -> tuple[SX, SX, SX]:
     n = len(arm.links)
     q, qd, tau, moving = (_elements(x, n, k) for x, k in
                           ((q, "q"), (qd, "qd"), (tau, "tau"), (moving, "moving")))
+    moving = [m * m for m in moving]  # moving[i] is sign_i (or 0): the mask is its square
     joints = _chain(arm, q)
     qdd, tau_full, pivot = _aba(joints, qd, tau, _gravity(arm), moving=moving)
     return ca.vertcat(*qdd), ca.vertcat(*tau_full), pivot

@@ -6,8 +6,9 @@ Every model, whatever its description, ends up as the same set of functions:
 - ``bias(q, qdot) -> N``                       (M qddot + N = R, eq. 1)
 - ``forward_dynamics(q, qdot, R) -> qddot``    (Cholesky solve, no symbolic inverse)
 - ``inverse_dynamics(q, qdot, qddot) -> R``
-- ``held_dynamics(q, qdot, R, moving) -> (qddot, R_full, pivot)``: ``moving[i]`` is 1.0
-  for a moving joint and 0.0 for a held one (qddot_i = 0). ``R_full`` equals R on moving
+- ``held_dynamics(q, qdot, R, moving) -> (qddot, R_full, pivot)``: ``moving[i]`` is sign_i
+  (+1.0 or -1.0) for a moving joint and 0.0 for a held one (qddot_i = 0); the mask is
+  moving[i]**2. ``R_full`` equals R on moving
   joints and the holding force on held joints; ``pivot`` is the smallest Cholesky pivot of
   the masked mass matrix (<= 0: singular).
 - ``energy(q, qdot) -> (kinetic, potential)`` when the model has a potential energy.
@@ -80,10 +81,11 @@ def build_functions(name: str, q: ca.SX, qdot: ca.SX, M: ca.SX, N: ca.SX,
                           ["q", "qdot", "R"], ["qddot"], opts)
     inverse = ca.Function(f"{name}_inverse_dynamics", [q, qdot, qddot], [ca.mtimes(M, qddot) + N],
                           ["q", "qdot", "qddot"], ["R"], opts)
-    held = 1 - moving
-    A = ca.diag(moving) @ M @ ca.diag(moving) + ca.diag(held)
-    qdd_held, pivot = cholesky_solve(A, moving * (R - N))
-    R_full = moving * R + held * (ca.mtimes(M, qdd_held) + N)
+    mask = moving * moving  # moving[i] is sign_i (or 0): the mask is its square
+    held = 1 - mask
+    A = ca.diag(mask) @ M @ ca.diag(mask) + ca.diag(held)
+    qdd_held, pivot = cholesky_solve(A, mask * (R - N))
+    R_full = mask * R + held * (ca.mtimes(M, qdd_held) + N)
     held_dynamics = ca.Function(f"{name}_held_dynamics", [q, qdot, R, moving],
                                 [qdd_held, R_full, pivot],
                                 ["q", "qdot", "R", "moving"], ["qddot", "R_full", "pivot"], opts)

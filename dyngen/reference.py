@@ -1,10 +1,11 @@
 """Reference P-control simulator in pure Python (scipy ``solve_ivp``, DOP853).
 
-The same semantics as the compiled simulator (DESIGN.md section 2, :mod:`dyngen.simulate`),
+The same semantics as the compiled simulator (DESIGN.md section 2, :mod:`dyngen.pcontrol`),
 written for clarity, not speed: every segment between two events is one ``solve_ivp`` call
-with terminal events, restarted from the located state with the new modes. It is the
-baseline of the tests and benchmarks and the fallback when no C compiler exists.
-Joint indices are 0-based.
+with terminal events (the armed events of :func:`dyngen.pcontrol.events.candidates`),
+restarted from the located state with the new modes. It is the baseline of the tests and
+benchmarks and, as :class:`ReferenceSimulator`, the ``reference`` backend of the simulator
+protocol (the fallback when no C compiler exists). Joint indices are 0-based.
 """
 from __future__ import annotations
 
@@ -12,15 +13,17 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
-import sympy as sp
 from scipy.integrate import solve_ivp
 
-from .simulate import (Event, PControl, SimulationResult, SimulationStatus, Trajectory,
-                       validate_control)
+from .pcontrol.backend import SimulateConfig, Simulator, validate_samples
+from .pcontrol.events import Candidate, candidates, locate_event, start_at_stop, start_due
+from .pcontrol.semantics import moving_argument, relay_forces, validate_control
+from .pcontrol.types import (PIVOT_RATIO_MIN, Event, EventKind, FinalState, Mode, PControl,
+                             SimulationResult, SimulationStatus, Trajectory)
 
 HeldDynamics = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                         tuple[np.ndarray, np.ndarray, float]]
-WAITING, REGIME_I, REGIME_II, STOPPED = range(4)
+WAITING, REGIME_I, REGIME_II, STOPPED = Mode.WAITING, Mode.REGIME_I, Mode.REGIME_II, Mode.STOPPED
 
 
 class _Abort(Exception):
@@ -31,9 +34,8 @@ class _Abort(Exception):
         self.status = status
 
 
-def lambdify_held_dynamics(M_sym: sp.Matrix, N_sym: sp.Matrix, q_syms: Sequence[sp.Symbol],
-                           u_syms: Sequence[sp.Symbol],
-                           parameters: dict[sp.Symbol, float] | None = None) -> HeldDynamics:
+def lambdify_held_dynamics(M_sym, N_sym, q_syms: Sequence, u_syms: Sequence,
+                           parameters: dict | None = None) -> HeldDynamics:
     """Held dynamics from sympy M(q), N(q, qdot) via ``sympy.lambdify`` and numpy.
 
     Parameters
@@ -48,8 +50,11 @@ def lambdify_held_dynamics(M_sym: sp.Matrix, N_sym: sp.Matrix, q_syms: Sequence[
     Returns
     -------
     callable
-        ``(q, qdot, R, moving) -> (qddot, R_full, pivot)`` as the CasADi ``held_dynamics``.
+        ``(q, qdot, R, moving) -> (qddot, R_full, pivot)`` as the CasADi ``held_dynamics``
+        (``moving`` = sign_i or 0), with a ``mass_matrix(q)`` attribute.
     """
+    import sympy as sp
+
     subs = parameters or {}
     M_fun = sp.lambdify([*q_syms], sp.Matrix(M_sym).xreplace(subs), "numpy")
     N_fun = sp.lambdify([*q_syms, *u_syms], sp.Matrix(N_sym).xreplace(subs), "numpy")
@@ -59,6 +64,7 @@ def lambdify_held_dynamics(M_sym: sp.Matrix, N_sym: sp.Matrix, q_syms: Sequence[
         N = np.asarray(N_fun(*q, *qdot), dtype=float).ravel()
         return _solve_held(M, N, np.asarray(R, float), np.asarray(moving, float))
 
+    held_dynamics.mass_matrix = lambda q: np.asarray(M_fun(*q), dtype=float)
     return held_dynamics
 
 
@@ -77,14 +83,32 @@ def _solve_held(M: np.ndarray, N: np.ndarray, R: np.ndarray, moving: np.ndarray)
     return qddot, R_full, pivot
 
 
-def casadi_held_dynamics(function: Any) -> HeldDynamics:
-    """Wrap a CasADi ``held_dynamics`` Function as a numpy callable (slow: ~10 us a call)."""
+def casadi_held_dynamics(function: Any, mass_matrix: Any = None) -> HeldDynamics:
+    """Wrap a CasADi ``held_dynamics`` Function (and optionally ``mass_matrix``, for the
+    conditioning test) as a numpy callable (slow: ~10 us a call)."""
 
     def held_dynamics(q, qdot, R, moving):
         qddot, R_full, pivot = function(q, qdot, R, moving)
         return (np.asarray(qddot).ravel(), np.asarray(R_full).ravel(), float(pivot))
 
+    if mass_matrix is not None:
+        held_dynamics.mass_matrix = lambda q: np.asarray(mass_matrix(q), dtype=float)
     return held_dynamics
+
+
+def pivot_floor(dynamics: HeldDynamics, q0: np.ndarray) -> float:
+    """PIVOT_RATIO_MIN times the largest |M_ii(q0)| (0 without a ``mass_matrix``)."""
+    mass_matrix = getattr(dynamics, "mass_matrix", None)
+    if mass_matrix is None:
+        return 0.0
+    scale = float(np.max(np.abs(np.diag(mass_matrix(q0)))))
+    return PIVOT_RATIO_MIN * scale if np.isfinite(scale) else 0.0
+
+
+def _pivot_status(pivot: float, floor: float) -> SimulationStatus:
+    if pivot > -floor:
+        return SimulationStatus.ILL_CONDITIONED_MASS_MATRIX
+    return SimulationStatus.SINGULAR_MASS_MATRIX
 
 
 @dataclass
@@ -94,7 +118,7 @@ class _State:
     model: Any
     control: PControl
     sign: np.ndarray
-    mode: list[int]
+    mode: list[Mode]
     k_next: int = 0
     final: np.ndarray = None
     t_stop: np.ndarray = None
@@ -103,50 +127,39 @@ class _State:
     hmin: np.ndarray = None
     hmax: np.ndarray = None
     last_R: np.ndarray = None
+    floor: float = 0.0
 
     def forces(self) -> tuple[np.ndarray, np.ndarray]:
-        """Commanded R and moving mask for the current modes."""
-        up, lo = np.asarray(self.model.bounds.upper), np.asarray(self.model.bounds.lower)
-        mode = np.asarray(self.mode)
-        toward = np.where(self.sign > 0, up, lo)
-        away = np.where(self.sign > 0, lo, up)
-        R = np.where(mode == REGIME_I, toward, np.where(mode == REGIME_II, away, 0.0))
-        return R, ((mode == REGIME_I) | (mode == REGIME_II)).astype(float)
+        """Commanded R and the ``moving`` argument (sign_i or 0) for the current modes."""
+        bounds = self.model.bounds
+        return (relay_forces(self.mode, self.sign, bounds.upper, bounds.lower),
+                moving_argument(self.mode, self.sign))
 
-    def record(self, joint: int, kind: str, t: float, y: np.ndarray) -> None:
+    def record(self, joint: int, kind: EventKind, t: float, y: np.ndarray) -> None:
         n = len(self.sign)
-        self.events.append(Event(joint, kind, float(t), y[:n].copy(), y[n:].copy()))
+        self.events.append(Event(joint, kind.label, float(t), y[:n].copy(), y[n:].copy()))
 
     def stop(self, i: int, t: float, y: np.ndarray) -> None:
         y[len(self.sign) + i] = 0.0
         self.mode[i] = STOPPED
         self.final[i], self.t_stop[i] = y[i], t
-        self.record(i, "stop", t, y)
+        self.record(i, EventKind.STOP, t, y)
 
     def start(self, j: int, t: float, y: np.ndarray) -> None:
         self.mode[j] = REGIME_I
         self.k_next += 1
-        self.record(j, "start", t, y)
+        self.record(j, EventKind.START, t, y)
         if self.sign[j] * (y[j] - self.control.switch_values[j]) >= 0.0:
-            self.record(j, "switch", t, y)  # regime II from rest: an immediate stop
+            self.record(j, EventKind.SWITCH, t, y)  # regime II from rest: an immediate stop
             self.stop(j, t, y)
         else:
             self.just_started.append(j)
 
     def start_due(self, y: np.ndarray) -> bool:
-        order, k = self.control.order, self.k_next
-        if k >= len(order):
-            return False
-        if k == 0:
-            return True
-        p = order[k - 1]
-        v = self.control.start_values[k - 1]
-        return self.mode[p] == STOPPED or (
-            v != self.model.task.target[p] and self.sign[p] * (y[p] - v) >= 0.0)
+        return start_due(self.control, self.k_next, self.mode, self.sign, self.model.task.target, y)
 
     def done(self) -> bool:
-        return self.k_next >= len(self.control.order) and all(
-            m not in (REGIME_I, REGIME_II) for m in self.mode)
+        return self.k_next >= len(self.control.order) and not any(m.moving for m in self.mode)
 
 
 def _instant(st: _State, t: float, y: np.ndarray, dyn: HeldDynamics) -> SimulationStatus | None:
@@ -162,7 +175,7 @@ def _instant(st: _State, t: float, y: np.ndarray, dyn: HeldDynamics) -> Simulati
             if (st.mode[i] == REGIME_I and i not in st.just_started
                     and st.sign[i] * (y[i] - sw[i]) >= 0.0):
                 st.mode[i] = REGIME_II
-                st.record(i, "switch", t, y)
+                st.record(i, EventKind.SWITCH, t, y)
                 changed = True
             if st.mode[i] == REGIME_II and st.sign[i] * y[n + i] <= 0.0:
                 st.stop(i, t, y)
@@ -179,36 +192,23 @@ def _track(st: _State, dyn: HeldDynamics, y: np.ndarray) -> np.ndarray:
     n = len(st.sign)
     R, moving = st.forces()
     qddot, R_full, pivot = dyn(y[:n], y[n:], R, moving)
-    if not pivot > 0.0:
-        raise _Abort(SimulationStatus.SINGULAR_MASS_MATRIX)
+    if not pivot > st.floor and not np.isnan(pivot):
+        raise _Abort(_pivot_status(pivot, st.floor))
+    if not (np.isfinite(pivot) and np.all(np.isfinite(qddot)) and np.all(np.isfinite(R_full))):
+        raise _Abort(SimulationStatus.NON_FINITE_DYNAMICS)
     held = moving == 0.0
     st.hmin[held] = np.minimum(st.hmin[held], R_full[held])
     st.hmax[held] = np.maximum(st.hmax[held], R_full[held])
     return qddot
 
 
-def _event_functions(st: _State) -> list[tuple[Callable, str, int]]:
-    """(g, kind, joint) of the active events; each happens when g crosses 0 upward."""
-    n, c, s = len(st.sign), st.control, st.sign
+def _event_functions(st: _State) -> list[tuple[Callable, Candidate]]:
+    """(g, candidate) of the armed events; each happens when g crosses 0 upward."""
     evs = []
-    if 0 < st.k_next < len(c.order) and st.mode[c.order[st.k_next - 1]] in (REGIME_I, REGIME_II):
-        p, v = c.order[st.k_next - 1], c.start_values[st.k_next - 1]
-        if v != st.model.task.target[p]:  # p = q^f of the previous joint: start at its stop
-            evs.append((lambda t, y, p=p, v=v: s[p] * (y[p] - v), "start", c.order[st.k_next]))
-    limits = st.model.limits
-    for i in range(n):
-        if st.mode[i] == REGIME_I:
-            v = c.switch_values[i]
-            evs.append((lambda t, y, i=i, v=v: s[i] * (y[i] - v), "switch", i))
-            evs.append((lambda t, y, i=i: -s[i] * y[n + i], "stall", i))
-        elif st.mode[i] == REGIME_II:
-            evs.append((lambda t, y, i=i: -s[i] * y[n + i], "stop", i))
-        if st.mode[i] in (REGIME_I, REGIME_II) and limits is not None:
-            lo, hi = limits.lower[i], limits.upper[i]
-            evs.append((lambda t, y, i=i, lo=lo: lo - y[i], "limit", i))
-            evs.append((lambda t, y, i=i, hi=hi: y[i] - hi, "limit", i))
-    for g, _, _ in evs:
+    for c in candidates(st.control, st.k_next, st.mode, st.sign, st.model.task.target, st.model.limits):
+        g = (lambda t, y, c=c: c.value(y))
         g.terminal, g.direction = True, 1.0
+        evs.append((g, c))
     return evs
 
 
@@ -219,10 +219,10 @@ def _segment(st: _State, dyn: HeldDynamics, t: float, y: np.ndarray, opts: dict)
 
     def rhs(_t, x):
         qddot, _, pivot = dyn(x[:n], x[n:], R, moving)
-        if not pivot > 0.0:
-            raise _Abort(SimulationStatus.SINGULAR_MASS_MATRIX)
-        if not np.all(np.isfinite(qddot)):
-            raise _Abort(SimulationStatus.NON_FINITE)
+        if not pivot > st.floor and not np.isnan(pivot):
+            raise _Abort(_pivot_status(pivot, st.floor))
+        # NaN or inf dynamics at a trial point: scipy shrinks the step (as the C driver
+        # does); where it cannot, _failure names the cause
         return np.concatenate([np.where(moving != 0.0, x[n:], 0.0), qddot])
 
     evs = _event_functions(st)
@@ -230,9 +230,9 @@ def _segment(st: _State, dyn: HeldDynamics, t: float, y: np.ndarray, opts: dict)
     start_in_regime_ii = 0 < st.k_next < len(c.order) and st.mode[c.order[st.k_next - 1]] == REGIME_II
     limits_in_regime_ii = st.model.limits is not None and REGIME_II in st.mode
     sol = solve_ivp(rhs, (t, opts["t_max"]), y, method="DOP853", rtol=opts["rtol"],
-                    atol=opts["atol"], events=[g for g, _, _ in evs] or None,
+                    atol=opts["atol"], events=[g for g, _ in evs] or None,
                     dense_output=opts["dense"] or start_in_regime_ii or limits_in_regime_ii)
-    fired = [(kind, joint) for (g, kind, joint), te in zip(evs, sol.t_events or [])
+    fired = [(c.kind.label, c.joint) for (g, c), te in zip(evs, sol.t_events or [])
              if len(te)] if sol.status == 1 else []
     sol, fired = _missed_limit(st, sol, fired, t)
     return _missed_start(st, sol, fired, t)
@@ -246,11 +246,9 @@ def _truncate(sol, t_event: float):
     return sol
 
 
-def _first_crossing(g, t0: float, t1: float) -> float:
-    """The root of g on [t0, t1] with g(t0) < 0 <= g(t1) (t0 if g(t0) >= 0)."""
-    from scipy.optimize import brentq
-
-    return brentq(g, t0, t1, xtol=1e-15, rtol=4 * np.finfo(float).eps) if g(t0) < 0.0 else t0
+def _first_crossing(candidate: Candidate, sol, t0: float, t1: float) -> float:
+    """The first time on [t0, t1] at which ``candidate`` has happened on ``sol``'s dense output."""
+    return locate_event(candidate, sol.sol, t0, t1)
 
 
 def _missed_limit(st: _State, sol, fired, t0: float):
@@ -266,9 +264,9 @@ def _missed_limit(st: _State, sol, fired, t0: float):
         qi = sol.y[i, -1]
         if lo <= qi <= hi:
             continue
-        bound = hi if qi > hi else lo
-        g = (lambda tt: sol.sol(tt)[i] - bound) if qi > hi else (lambda tt: bound - sol.sol(tt)[i])
-        return _truncate(sol, _first_crossing(g, t0, float(sol.t[-1]))), [("limit", i)]
+        c = (Candidate(i, EventKind.LIMIT, i, 1.0, -hi) if qi > hi
+             else Candidate(i, EventKind.LIMIT, i, -1.0, lo))
+        return _truncate(sol, _first_crossing(c, sol, t0, float(sol.t[-1]))), [("limit", i)]
     return sol, fired
 
 
@@ -281,11 +279,13 @@ def _missed_start(st: _State, sol, fired, t0: float):
     if not (0 < st.k_next < len(c.order)) or sol.status != 1 or sol.sol is None:
         return sol, fired
     p, v = c.order[st.k_next - 1], c.start_values[st.k_next - 1]
-    if ("stop", p) not in fired or ("start", c.order[st.k_next]) in fired or v == st.model.task.target[p]:
+    if (("stop", p) not in fired or ("start", c.order[st.k_next]) in fired
+            or start_at_stop(c, st.k_next - 1, st.model.task.target)):
         return sol, fired
     if not s[p] * (sol.y[p, -1] - v) > 0.0:
         return sol, fired
-    t_start = _first_crossing(lambda tt: s[p] * (sol.sol(tt)[p] - v), t0, float(sol.t[-1]))
+    trigger = Candidate(c.order[st.k_next], EventKind.START, p, s[p], -s[p] * v)
+    t_start = _first_crossing(trigger, sol, t0, float(sol.t[-1]))
     return _truncate(sol, t_start), [("start", c.order[st.k_next])]
 
 
@@ -316,11 +316,17 @@ def reference_simulate(held_dynamics: HeldDynamics, model: Any, control: PContro
         ``rejected`` is 0 (scipy does not report it).
     """
     validate_control(model, control)
+    return _simulate(held_dynamics, model, control, rtol=rtol, atol=atol, t_max=t_max,
+                     sample_times=sample_times)[0]
+
+
+def _simulate(held_dynamics, model, control, *, rtol, atol, t_max, sample_times):
+    """reference_simulate without validation; returns (result, t_stop)."""
     n = model.n
     q0 = np.asarray(model.task.start, float)
     st = _State(model, control, np.asarray(model.task.signs, float), [STOPPED] * n,
                 final=q0.copy(), t_stop=np.zeros(n), hmin=np.full(n, np.inf),
-                hmax=np.full(n, -np.inf))
+                hmax=np.full(n, -np.inf), floor=pivot_floor(held_dynamics, q0))
     for j in control.order:
         st.mode[j] = WAITING
     ts = None if sample_times is None else np.asarray(sample_times, float)
@@ -332,7 +338,7 @@ def reference_simulate(held_dynamics: HeldDynamics, model: Any, control: PContro
         status = _run(st, held_dynamics, t, y, opts, counts, ts, samples)
     except _Abort as abort:
         status = abort.status
-    return _result(st, status, counts, ts, samples)
+    return _result(st, status, counts, ts, samples), st.t_stop.copy()
 
 
 def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
@@ -352,7 +358,7 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
         t, y = float(sol.t[-1]), sol.y[:, -1].copy()
         if sol.status != 1:
             _end(st, t, y)
-            return SimulationStatus.NO_STOP if sol.status == 0 else SimulationStatus.NON_FINITE
+            return SimulationStatus.NO_STOP if sol.status == 0 else _failure(st, dyn, y)
         _snap_event_coordinates(st, fired, y)
         for kind, joint in fired:
             if kind in ("stall", "limit"):
@@ -362,12 +368,24 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
                 st.start(joint, t, y)
             elif kind == "switch":
                 st.mode[joint] = REGIME_II
-                st.record(joint, "switch", t, y)
+                st.record(joint, EventKind.SWITCH, t, y)
             else:
                 st.stop(joint, t, y)
         status = _instant(st, t, y, dyn)
     _end(st, t, y)
     return status
+
+
+def _failure(st: _State, dyn: HeldDynamics, y: np.ndarray) -> SimulationStatus:
+    """The cause of a step-size failure of solve_ivp (as the C driver's underflow_status)."""
+    if not np.all(np.isfinite(y)):
+        return SimulationStatus.NON_FINITE
+    n = len(st.sign)
+    R, moving = st.forces()
+    qddot, R_full, _ = dyn(y[:n], y[n:], R, moving)
+    if not (np.all(np.isfinite(qddot)) and np.all(np.isfinite(R_full))):
+        return SimulationStatus.NON_FINITE_DYNAMICS
+    return SimulationStatus.STEP_UNDERFLOW
 
 
 def _snap_event_coordinates(st: _State, fired, y: np.ndarray) -> None:
@@ -431,3 +449,47 @@ def _trajectory(st: _State, ts: np.ndarray, samples: list, status: SimulationSta
         q[len(samples):], qd[len(samples):] = st.final, 0.0
         R[len(samples):] = st.last_R
     return Trajectory(ts.copy(), q, qd, R)
+
+
+class ReferenceSimulator(Simulator):
+    """The ``reference`` backend of the simulator protocol (:mod:`dyngen.pcontrol.backend`).
+
+    Parameters
+    ----------
+    compiled : CompiledModel
+        Needs ``model`` and, unless ``dynamics`` is given, ``functions`` (the CasADi
+        ``held_dynamics`` and ``mass_matrix``, evaluated in-process).
+    config : SimulateConfig
+        ``rtol``, ``atol`` and ``t_max`` are used (scipy's DOP853 has no step budget).
+    dynamics : callable, optional
+        ``(q, qdot, R, moving) -> (qddot, R_full, pivot)``, e.g. from
+        :func:`lambdify_held_dynamics`.
+    """
+
+    def __init__(self, compiled: Any, config: SimulateConfig = SimulateConfig(),
+                 dynamics: HeldDynamics | None = None):
+        self.compiled, self.model, self.config = compiled, compiled.model, config
+        self.n = compiled.model.n
+        if dynamics is None:
+            f = compiled.functions
+            dynamics = casadi_held_dynamics(f.held_dynamics, f.mass_matrix)
+        self.dynamics = dynamics
+        self.simulations = 0
+
+    def final(self, order, start_values, switch_values) -> FinalState:
+        """Simulate without validating the control (protocol ``final``); fresh arrays."""
+        control = PControl(tuple(int(k) for k in order), tuple(float(v) for v in start_values),
+                           tuple(float(v) for v in switch_values))
+        result, t_stop = self._simulate(control, None)
+        return FinalState(result.status, result.final, result.T, t_stop)
+
+    def run(self, control: PControl, sample_times: np.ndarray | None = None) -> SimulationResult:
+        """Validate ``control``, simulate it and return the full result (protocol ``run``)."""
+        validate_control(self.model, control)
+        return self._simulate(control, validate_samples(sample_times))[0]
+
+    def _simulate(self, control: PControl, sample_times):
+        self.simulations += 1
+        c = self.config
+        return _simulate(self.dynamics, self.model, control, rtol=c.rtol, atol=c.atol,
+                         t_max=c.t_max, sample_times=sample_times)

@@ -60,7 +60,7 @@ def shooting_json(res, model) -> dict:
 
 def order_json(o) -> dict:
     return {"order": [k + 1 for k in o.order], "start": list(o.start_values),
-            "switch": o.switch_values, "final": o.final, "T": o.T, "status": o.status,
+            "switch": o.switch_values, "final": o.final, "T": o.T, "status": o.status.label,
             "message": o.message, "certificate": o.certificate, "shoots": o.shoots,
             "simulations": o.simulations, "seconds": o.seconds}
 

@@ -26,14 +26,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from .errors import ShootingError
-from .simulate import STATUS_CODES, PControl, SimulateConfig, SimulationResult, SimulationStatus, Simulator
+from .pcontrol import COMPLETE, ControlNames, validate_control
+from .simulate import PControl, SimulateConfig, SimulationResult, SimulationStatus, Simulator
 
 FD_STEP = 1e-7  # forward-difference step in normalised switching values
 MAX_BACKTRACKS = 30
 MAX_HALVINGS = 60  # bisection halvings of one switching value (2^-60 of its travel)
 
-
-STALL_CODE = STATUS_CODES.index(SimulationStatus.STALL)
+#: How shooting's messages name the control's fields (1-based, as the CLI's).
+SHOOT_NAMES = ControlNames(order="`order`", start_values="`start`", switch_values="`switch`", base=1)
 
 
 class ShootingStatus(enum.Enum):
@@ -99,9 +100,6 @@ class ShootingResult:
 class _Problem:
     """F(x) - q^f in normalised coordinates over the moving joints; counts simulations."""
 
-    ACCEPTABLE = {STATUS_CODES.index(SimulationStatus.SUCCESS),
-                  STATUS_CODES.index(SimulationStatus.HOLDING_INFEASIBLE)}
-
     def __init__(self, sim: Simulator, order, start_values):
         model = sim.model
         self.sim, self.order, self.start_values = sim, tuple(order), tuple(start_values)
@@ -111,7 +109,7 @@ class _Problem:
         self.travel = (self.qf - self.q0)[self.moving]
         self.switch = self.q0.copy()
         self.simulations = 0
-        self.last_status = 0
+        self.last_status = SimulationStatus.SUCCESS
 
     def switch_values(self, x: np.ndarray) -> np.ndarray:
         s = self.q0.copy()
@@ -122,11 +120,11 @@ class _Problem:
     def residual(self, x: np.ndarray) -> np.ndarray | None:
         """(F - q^f)/travel on the moving joints, or None if the simulation failed."""
         self.simulations += 1
-        status, F, _T = self.sim.final(self.order, self.start_values, self.switch_values(x))
-        self.last_status = status
-        if status not in self.ACCEPTABLE or not np.all(np.isfinite(F)):
+        state = self.sim.final(self.order, self.start_values, self.switch_values(x))
+        self.last_status = state.status
+        if state.status not in COMPLETE or not np.all(np.isfinite(state.F)):
             return None
-        return (F[self.moving] - self.qf[self.moving]) / self.travel
+        return (state.F[self.moving] - self.qf[self.moving]) / self.travel
 
 
 def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
@@ -195,7 +193,7 @@ def _bisection(p: _Problem, tol: np.ndarray, max_iterations: int):
     position = {int(j): k for k, j in enumerate(p.moving)}
     sequence = [position[int(j)] for j in p.order]
     r = p.residual(x)
-    if r is None and p.last_status == STALL_CODE:
+    if r is None and p.last_status is SimulationStatus.STALL:
         return x, None, 0, ShootingStatus.SIMULATION_FAILED
     for sweep in range(1, max_iterations + 1):
         if r is not None and np.all(np.abs(r) <= tol):
@@ -208,7 +206,7 @@ def _bisection(p: _Problem, tol: np.ndarray, max_iterations: int):
                 x[i] = 0.5 * (lo + hi)
                 r = p.residual(x)
                 if r is None:  # no stop or a failed motion: treat as an overshoot
-                    if p.last_status == STALL_CODE:
+                    if p.last_status is SimulationStatus.STALL:
                         return x, None, sweep, ShootingStatus.SIMULATION_FAILED
                     hi = x[i]
                     continue
@@ -282,10 +280,9 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
         p.simulations += 1
         final, T, sim_status = simulation.final, simulation.T, simulation.status
     else:
-        code, F, T = sim.final(order, start_values, switch)
+        state = sim.final(order, start_values, switch)
         p.simulations += 1
-        final = F.copy()
-        sim_status = STATUS_CODES[code] if 0 <= code < len(STATUS_CODES) else SimulationStatus.NON_FINITE
+        final, T, sim_status = state.F.copy(), state.T, state.status
     residual = final - p.qf
     message = status.value
     if sim_status is not SimulationStatus.SUCCESS:
@@ -298,16 +295,5 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
 
 
 def _validate(model, order, start_values) -> None:
-    q0, qf = np.asarray(model.task.start, float), np.asarray(model.task.target, float)
-    moving = sorted(int(i) for i in np.flatnonzero(qf != q0))
-    if sorted(int(k) for k in order) != moving:
-        raise ShootingError(f"`order` {tuple(int(k) + 1 for k in order)} must be a permutation of the moving "
-                            f"joints {tuple(k + 1 for k in moving)} (joints numbered from 1)")
-    if len(start_values) != max(len(order) - 1, 0):
-        raise ShootingError(f"`start` has {len(start_values)} values, expected {max(len(order) - 1, 0)} "
-                            "(one per joint after the first in the order)")
-    for k, value in enumerate(start_values):
-        joint = int(order[k])
-        lo, hi = sorted((q0[joint], qf[joint]))
-        if not np.isfinite(value) or not lo <= value <= hi:
-            raise ShootingError(f"`start[{k + 1}]` = {value} must lie in the travel [{lo}, {hi}] of joint {joint + 1}")
+    validate_control(model, PControl(tuple(order), tuple(start_values), ()), names=SHOOT_NAMES,
+                     error=ShootingError, check_switch=False)

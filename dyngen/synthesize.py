@@ -17,6 +17,7 @@ coordinate improves T (coordinate descent). Joint indices are 0-based here.
 """
 from __future__ import annotations
 
+import enum
 import itertools
 import math
 import time
@@ -44,6 +45,22 @@ class SynthesisConfig:
     workers: int = 1
 
 
+class OrderStatus(enum.Enum):
+    """Outcome of the search over one order; the value is the fix-it message, and
+    :attr:`label` (``optimal``, ``infeasible``) the string of the JSON and the tables."""
+
+    OPTIMAL = "minimum-time P-control for this order (see the certificate)"
+    INFEASIBLE = ("no valid P-control found for this order (no shooting solution, or a holding "
+                  "force outside its bounds); try another order, other bounds, or a looser tol")
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+    def __str__(self) -> str:
+        return self.label
+
+
 @dataclass(frozen=True)
 class OrderResult:
     """The best P-control of one start order."""
@@ -52,7 +69,7 @@ class OrderResult:
     start_values: tuple[float, ...]
     shooting: ShootingResult | None
     T: float
-    status: str
+    status: OrderStatus
     message: str
     certificate: str
     scan: tuple[tuple[tuple[float, ...], float], ...]
@@ -62,7 +79,7 @@ class OrderResult:
 
     @property
     def success(self) -> bool:
-        return self.status == "optimal"
+        return self.status is OrderStatus.OPTIMAL
 
     @property
     def switch_values(self) -> np.ndarray | None:
@@ -131,9 +148,9 @@ class _OrderSearch:
     def finish_times(self, p) -> np.ndarray:
         """t_i^f of every joint (s) at start values p (one extra simulation)."""
         res = self.solve(tuple(p))
-        self.sim.final(self.order, tuple(p), res.switch_values)
+        state = self.sim.final(self.order, tuple(p), res.switch_values)
         self.simulations += 1
-        return self.sim.t_stop.copy()
+        return state.t_stop.copy()
 
 
 def _minimize_1d(search: _OrderSearch, p: list[float], i: int, tol: float) -> tuple[float, str]:
@@ -201,14 +218,15 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
     scan = tuple(sorted((k, r.T if r.feasible else math.inf) for k, r in search.cache.items()))
     if not best.feasible:
         return OrderResult(order=tuple(order), start_values=tuple(p), shooting=best, T=math.inf,
-                           status="infeasible", message=f"no P-control found for this order: {best.message}",
+                           status=OrderStatus.INFEASIBLE, message=f"no P-control found for this order: {best.message}",
                            certificate="", scan=scan, shoots=search.shoots, simulations=search.simulations,
                            seconds=time.perf_counter() - t0)
     full = shoot(compiled, order, tuple(p), config=config.shoot, simulator=sim, initial=best.switch_values)
     search.simulations += full.simulations
     certificate = "; ".join(certificates) + _certify(search, p, full.T)
-    status = "optimal" if full.success and full.simulation.status is SimulationStatus.SUCCESS else "infeasible"
-    message = "minimum-time P-control for this order" if status == "optimal" else full.message
+    optimal = full.success and full.simulation.status is SimulationStatus.SUCCESS
+    status = OrderStatus.OPTIMAL if optimal else OrderStatus.INFEASIBLE
+    message = "minimum-time P-control for this order" if optimal else full.message
     return OrderResult(order=tuple(order), start_values=tuple(float(v) for v in p), shooting=full, T=full.T,
                        status=status, message=message, certificate=certificate, scan=scan,
                        shoots=search.shoots, simulations=search.simulations, seconds=time.perf_counter() - t0)

@@ -31,7 +31,7 @@ def test_generated_code_matches_golden(name, request):
     if request.config.getoption("--update-golden"):
         for old in directory.glob("*") if directory.exists() else []:
             old.unlink()
-        sources.write(directory)
+        sources.write(directory, runtime=False)
     assert directory.is_dir(), f"generated/{name}/ is missing: run pytest --update-golden"
     on_disk = sorted(p.name for p in directory.iterdir())
     assert on_disk == sorted(sources.files), f"generated/{name}/ holds {on_disk}, generator writes {sorted(sources.files)}"

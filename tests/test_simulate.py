@@ -104,7 +104,7 @@ def build_library(builder, directory):
                            upper=b.upper, lower=b.lower, start=t.start, target=t.target,
                            tolerance=t.tolerance, limits=limits)
     compiled = build_model(model, CompileConfig(cache_dir=directory))
-    source = compiled.sources.files[f"{model.name}_psim.c"]
+    source = compiled.sources.files["dyngen_model.h"]
     assert "Do NOT edit" in source or "do not edit" in source.lower()
     return compiled, lambdify_held_dynamics(M_sym, N_sym, qs, us)
 
@@ -326,10 +326,12 @@ def test_compiled_matches_reference(built, name):
         # smooth interior maximum differs by the sampling, not by the dynamics
         np.testing.assert_allclose(r.holding_max, ref.holding_max, rtol=1e-2, atol=1e-8)
         assert r.holding_within_bounds == ref.holding_within_bounds
-        status, F, T = sim.final(control.order, control.start_values, control.switch_values)
-        assert status == 0 or status == 5
-        np.testing.assert_array_equal(F, r.final)
-        assert T == r.T
+        state = sim.final(control.order, control.start_values, control.switch_values)
+        assert state.status is r.status and state.complete
+        np.testing.assert_array_equal(state.F, r.final)
+        assert state.T == r.T
+        stops = {e.joint: e.t for e in r.events if e.kind == "stop"}
+        np.testing.assert_array_equal(state.t_stop[list(stops)], list(stops.values()))
     assert compared >= count // 2
 
 
@@ -339,7 +341,7 @@ def test_fallback_without_library(built):
     control = PControl((0, 1), (1.011,), (1.151, 0.326))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        import dyngen.simulate as module
+        import dyngen.pcontrol.backend as module
         module._WARNED.clear()
         r = simulate(no_lib, control)
         simulate(no_lib, control)

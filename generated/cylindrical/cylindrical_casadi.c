@@ -521,6 +521,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16, a17, a18, a19, a20;
   a00=arg[3]? arg[3][0] : 0;
+  a00=casadi_sq(a00);
   a01=arg[2]? arg[2][0] : 0;
   a02=arg[1]? arg[1][0] : 0;
   a03=(2.*a02);
@@ -551,6 +552,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=(a10/a09);
   if (res[0]!=0) res[0][0]=a10;
   a04=arg[3]? arg[3][1] : 0;
+  a04=casadi_sq(a04);
   a07=arg[2]? arg[2][1] : 0;
   a02=casadi_sq(a02);
   a02=(a02*a08);
@@ -564,6 +566,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a08=(a08/a13);
   if (res[0]!=0) res[0][1]=a08;
   a15=arg[3]? arg[3][2] : 0;
+  a15=casadi_sq(a15);
   a16=arg[2]? arg[2][2] : 0;
   a17=3.9926700000000001e+03;
   a18=(a16-a17);

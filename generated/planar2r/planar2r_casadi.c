@@ -550,6 +550,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13, a14, a15, a16;
   a00=arg[3]? arg[3][0] : 0;
+  a00=casadi_sq(a00);
   a01=arg[2]? arg[2][0] : 0;
   a02=1.5696000000000004e+02;
   a03=arg[0]? arg[0][0] : 0;
@@ -588,6 +589,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a09=(a09+a11);
   a12=(a03/a09);
   a13=arg[3]? arg[3][1] : 0;
+  a13=casadi_sq(a13);
   a14=1.2000000000000000e+00;
   a15=2.3999999999999999e+00;
   a05=(a15*a05);

@@ -501,6 +501,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
   casadi_real a12, a13;
   a00=arg[3]? arg[3][0] : 0;
+  a00=casadi_sq(a00);
   a01=arg[2]? arg[2][0] : 0;
   a02=arg[1]? arg[1][0] : 0;
   a03=(2.*a02);
@@ -531,6 +532,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a10=(a10/a09);
   if (res[0]!=0) res[0][0]=a10;
   a04=arg[3]? arg[3][1] : 0;
+  a04=casadi_sq(a04);
   a07=arg[2]? arg[2][1] : 0;
   a02=casadi_sq(a02);
   a02=(a02*a08);

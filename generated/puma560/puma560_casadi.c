@@ -56,6 +56,8 @@ extern "C" {
   #endif
 #endif
 
+casadi_real casadi_sq(casadi_real x) { return x*x;}
+
 casadi_real casadi_fmin(casadi_real x, casadi_real y) {
 /* Pre-c99 compatibility */
 #if __STDC_VERSION__ < 199901L
@@ -64,8 +66,6 @@ casadi_real casadi_fmin(casadi_real x, casadi_real y) {
   return fmin(x, y);
 #endif
 }
-
-casadi_real casadi_sq(casadi_real x) { return x*x;}
 
 /* Configuration this file was compiled with */
 CASADI_SYMBOL_EXPORT void puma560_casadi_casadi_version(int* major, int* minor, int* patch) {
@@ -3398,6 +3398,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   casadi_real a180, a181, a182, a183, a184, a185, a186, a187, a188, a189, a190, a191;
   casadi_real a192;
   a000=arg[3]? arg[3][0] : 0;
+  a000=casadi_sq(a000);
   a001=3.4999999999999998e-01;
   a002=arg[0]? arg[0][1] : 0;
   a003=sin(a002);
@@ -3422,6 +3423,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a021=(a018+a020);
   a021=(a013+a021);
   a022=arg[3]? arg[3][4] : 0;
+  a022=casadi_sq(a022);
   a023=4.0000000000000002e-04;
   a020=(a020+a018);
   a020=(a023+a020);
@@ -3443,6 +3445,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a029=4.0000000000000003e-05;
   a030=1.6000000000000003e-09;
   a031=arg[3]? arg[3][5] : 0;
+  a031=casadi_sq(a031);
   a032=1.9410450566800005e-01;
   a033=(a024-a031);
   a034=(a032+a033);
@@ -3455,6 +3458,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a028=(a028+a036);
   a028=(a010+a028);
   a036=arg[3]? arg[3][3] : 0;
+  a036=casadi_sq(a036);
   a037=1.2999999999999999e-03;
   a038=(a011*a021);
   a038=(a011*a038);
@@ -3607,6 +3611,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a047=(a047+a088);
   a047=(a007+a047);
   a088=arg[3]? arg[3][2] : 0;
+  a088=casadi_sq(a088);
   a089=1.0951999999999999e-01;
   a090=(a008*a028);
   a090=(a090+a048);
@@ -3840,6 +3845,7 @@ static int casadi_f4(const casadi_real** arg, casadi_real** res, casadi_int* iw,
   a114=(a114+a060);
   a114=(a004+a114);
   a060=arg[3]? arg[3][1] : 0;
+  a060=casadi_sq(a060);
   a127=6.2008399999999997e-01;
   a128=(a100*a090);
   a129=(a128*a090);
