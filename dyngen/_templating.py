@@ -54,5 +54,5 @@ def render_template(template_name: str, context: dict) -> str:
 
 
 def output_name(template_name: str, model_name: str) -> str:
-    """``c/MODEL_psim.c.jinja`` -> ``polar_psim.c``."""
+    """``c/MODEL_casadi.h.jinja`` -> ``polar_casadi.h``; a name without MODEL is kept."""
     return Path(template_name).name.removesuffix(".jinja").replace("MODEL", model_name)

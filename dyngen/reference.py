@@ -9,6 +9,7 @@ protocol (the fallback when no C compiler exists). Joint indices are 0-based.
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -24,6 +25,7 @@ from .pcontrol.types import (PIVOT_RATIO_MIN, Event, EventKind, FinalState, Mode
 HeldDynamics = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
                         tuple[np.ndarray, np.ndarray, float]]
 WAITING, REGIME_I, REGIME_II, STOPPED = Mode.WAITING, Mode.REGIME_I, Mode.REGIME_II, Mode.STOPPED
+STAGES = 12  # right-hand side evaluations of one DOP853 step
 
 
 class _Abort(Exception):
@@ -128,6 +130,8 @@ class _State:
     hmax: np.ndarray = None
     last_R: np.ndarray = None
     floor: float = 0.0
+    #: finiteness of the last step's right-hand side evaluations (stages)
+    recent_finite: deque = field(default_factory=lambda: deque(maxlen=STAGES))
 
     def forces(self) -> tuple[np.ndarray, np.ndarray]:
         """Commanded R and the ``moving`` argument (sign_i or 0) for the current modes."""
@@ -222,7 +226,8 @@ def _segment(st: _State, dyn: HeldDynamics, t: float, y: np.ndarray, opts: dict)
         if not pivot > st.floor and not np.isnan(pivot):
             raise _Abort(_pivot_status(pivot, st.floor))
         # NaN or inf dynamics at a trial point: scipy shrinks the step (as the C driver
-        # does); where it cannot, _failure names the cause
+        # does); where it cannot, _failure names the cause from the last step's stages
+        st.recent_finite.append(bool(np.all(np.isfinite(qddot))))
         return np.concatenate([np.where(moving != 0.0, x[n:], 0.0), qddot])
 
     evs = _event_functions(st)
@@ -377,14 +382,13 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
 
 
 def _failure(st: _State, dyn: HeldDynamics, y: np.ndarray) -> SimulationStatus:
-    """The cause of a step-size failure of solve_ivp (as the C driver's underflow_status)."""
+    """The cause of a step-size failure of solve_ivp (as the C driver's underflow_status):
+    non-finite dynamics in the last step's stages, a non-finite state, or tolerances that
+    cannot be met."""
+    if not all(st.recent_finite):
+        return SimulationStatus.NON_FINITE_DYNAMICS
     if not np.all(np.isfinite(y)):
         return SimulationStatus.NON_FINITE
-    n = len(st.sign)
-    R, moving = st.forces()
-    qddot, R_full, _ = dyn(y[:n], y[n:], R, moving)
-    if not (np.all(np.isfinite(qddot)) and np.all(np.isfinite(R_full))):
-        return SimulationStatus.NON_FINITE_DYNAMICS
     return SimulationStatus.STEP_UNDERFLOW
 
 

@@ -1,4 +1,4 @@
-"""Tests of the compiled P-control simulator (templates/c/MODEL_psim.c.jinja, dyngen.simulate).
+"""Tests of the compiled P-control simulator (templates/c/dyngen_pcontrol.c, dyngen.simulate).
 
 The test models are given by sympy M, N (equations form) and compiled through dyngen's
 pipeline; the built-in models are added to MODEL_BUILDERS for the parametrized comparison

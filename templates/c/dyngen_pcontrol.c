@@ -527,17 +527,17 @@ static int init(sim_t *s, dyngen_sim_io *io, double *y)
     return ST_RUNNING;
 }
 
-/* The status of a step size below min_step: the last error estimate was finite (the
- * tolerances cannot be met), or not, because the dynamics (a stage) or only the state
- * became non-finite. */
-static int underflow_status(const sim_t *s, double err)
+/* The status of a step size below min_step: the dynamics (a stage) became non-finite, or
+ * the state did, or else the tolerances cannot be met (a finite error estimate that stays
+ * above 1, or one that overflows, as with an atol far below the state's resolution). */
+static int underflow_status(const sim_t *s, const double *y_new)
 {
-    if (isfinite(err))
-        return ST_STEP_UNDERFLOW;
     for (int k = 0; k <= INTEG_FSAL; ++k)
         if (!finite_vector(s->g.K[k], NX))
             return ST_NON_FINITE_DYNAMICS;
-    return ST_NON_FINITE;
+    if (!finite_vector(y_new, NX))
+        return ST_NON_FINITE;
+    return ST_STEP_UNDERFLOW;
 }
 
 static int integrate(sim_t *s, double *t, double *y, int *si)
@@ -557,7 +557,7 @@ static int integrate(sim_t *s, double *t, double *y, int *si)
             return ST_MAX_STEPS;
         double min_step = 10.0 * (nextafter(*t, INFINITY) - *t);
         if (h > io->t_max - *t) h = io->t_max - *t;
-        if (h < min_step) h = min_step;
+        if (!(h >= min_step)) h = min_step;   /* also a NaN step from initial_step */
         int rejected = 0;
         memcpy(s->g.y_old, y, sizeof y_new);
         for (;;) {
@@ -579,8 +579,8 @@ static int integrate(sim_t *s, double *t, double *y, int *si)
             io->rejected++;
             rejected = 1;
             h *= isfinite(err) ? fmax(MIN_FACTOR, SAFETY / integ_root(err)) : 0.25;
-            if (h < min_step)
-                return underflow_status(s, err);
+            if (!(h >= min_step))
+                return underflow_status(s, y_new);
         }
     }
     return status;
