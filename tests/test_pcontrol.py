@@ -50,8 +50,8 @@ def test_moving_argument_is_sign_or_zero():
     (PControl((0, 2), (1.0,), (1.0, 0.5, 0.5)), "permutation"),
     (PControl((0, 1), (), (1.0, 0.5, 0.5)), "`start_values` has 0 values, expected 1"),
     (PControl((0, 1), (1.0,), (1.0, 0.5)), "`switch_values` has 2 values, expected 3"),
-    (PControl((0, 1), (math.nan,), (1.0, 0.5, 0.5)), "`start_values[0]` = nan is not finite"),
-    (PControl((0, 1), (1.0,), (1.0, 1.5, 0.5)), "`switch_values[1]` = 1.5 must lie in the travel [0.0, 1.0] of joint 1"),
+    (PControl((0, 1), (math.nan,), (1.0, 0.5, 0.5)), "`start_values[0]` = nan is not finite (joint 0)"),
+    (PControl((0, 1), (1.0,), (1.0, 1.5, 0.5)), "`switch_values[1]` = 1.5 must lie in the travel [0.0, 1.0] (joint 1)"),
     (PControl((1, 0), (-0.1,), (1.0, 0.5, 0.5)), "`start_values[0]` = -0.1 must lie in the travel"),
 ])
 def test_validator_api_messages(control, fragment):

@@ -103,7 +103,7 @@ class ControlNames:
         name = getattr(self, field)
         if self._flag(field):
             return f"{name}: value {value} of joint {joint + self.base} {problem}"
-        return f"{name[:-1]}[{k + self.base}]` = {value} {problem}"
+        return f"{name[:-1]}[{k + self.base}]` = {value} {problem} (joint {joint + self.base})"
 
 
 API_NAMES = ControlNames()
@@ -160,4 +160,4 @@ def validate_control(model, control: PControl, *, names: ControlNames = API_NAME
         lo, hi = sorted((float(q0[joint]), float(qf[joint])))
         if not lo <= number <= hi:
             raise error(names.entry(field, k, joint, number,
-                                    f"must lie in the travel [{lo}, {hi}] of joint {joint + base}"))
+                                    f"must lie in the travel [{lo}, {hi}]"))
