@@ -30,6 +30,7 @@ __all__ = ["ABI_VERSION", "EVENT_KINDS", "STATUS_CODES", "CompiledSimulator", "E
 #: Event labels by C code (EventKind order).
 EVENT_KINDS: tuple[str, ...] = tuple(k.label for k in EventKind)
 
+_new_tuple = tuple.__new__  # FinalState without NamedTuple.__new__'s keyword handling (2x faster)
 _D = ctypes.POINTER(ctypes.c_double)
 _I = ctypes.POINTER(ctypes.c_int)
 
@@ -130,7 +131,7 @@ class CompiledSimulator(Simulator):
         if code < 0:
             raise SimulationError(f"the compiled simulator rejected the input (code {code}): `order` "
                                   f"{tuple(order)} is not a permutation of the moving joints")
-        return FinalState(STATUS_CODES[code], self.F, io.T, self.t_stop)
+        return _new_tuple(FinalState, (STATUS_CODES[code], self.F, io.T, self.t_stop))
 
     def run(self, control: PControl, sample_times: np.ndarray | None = None) -> SimulationResult:
         """Validate ``control``, simulate it and return the full result (protocol ``run``)."""
