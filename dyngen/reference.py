@@ -130,6 +130,7 @@ class _State:
     hmax: np.ndarray = None
     last_R: np.ndarray = None
     floor: float = 0.0
+    last: tuple = (0.0, None)  #: (t, y) of the last state reached (accepted step or event)
     #: finiteness of the last step's right-hand side evaluations (stages)
     recent_finite: deque = field(default_factory=lambda: deque(maxlen=STAGES))
 
@@ -341,12 +342,14 @@ def _simulate(held_dynamics, model, control, *, rtol, atol, t_max, sample_times)
     counts = {"steps": 0, "nfev": 0}
     try:
         status = _run(st, held_dynamics, t, y, opts, counts, ts, samples)
-    except _Abort as abort:
+    except _Abort as abort:  # joints that did not stop report the last state reached
         status = abort.status
+        _end(st, *st.last)
     return _result(st, status, counts, ts, samples), st.t_stop.copy()
 
 
 def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
+    st.last = (t, y)
     status = _instant(st, t, y, dyn)
     while status is None:
         if st.done():
@@ -357,6 +360,7 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
         counts["steps"] += len(sol.t) - 1
         counts["nfev"] += sol.nfev
         for k in range(1, len(sol.t)):
+            st.last = (float(sol.t[k]), sol.y[:, k])
             _track(st, dyn, sol.y[:, k])
         if samples is not None:
             _sample(st, dyn, sol, ts, samples, sol.t[-1])
@@ -365,6 +369,7 @@ def _run(st, dyn, t, y, opts, counts, ts, samples) -> SimulationStatus:
             _end(st, t, y)
             return SimulationStatus.NO_STOP if sol.status == 0 else _failure(st, dyn, y)
         _snap_event_coordinates(st, fired, y)
+        st.last = (t, y)
         for kind, joint in fired:
             if kind in ("stall", "limit"):
                 _end(st, t, y)

@@ -147,6 +147,10 @@ def test_status_names_the_cause(status_models, backend, case, status):
     compiled, control = status_models[case]
     r = simulator(compiled, backend).run(control)
     assert r.status is status, (case, r.status)
+    if case in ("ill", "not_pd"):
+        # joint 2 starts at q1 = 0.8, t = sqrt(2 * 0.8 / 10) = 0.4 s: the joints that did not
+        # stop report the last state reached, not q^0 and t = 0
+        assert r.T >= 0.4 - 1e-9 and r.final[0] >= 0.8 - 1e-9, (r.T, r.final)
     if status is SimulationStatus.SUCCESS:
         # M11 = 1, N = 0, R = +-10: joint 1 takes 2 sqrt(2 * 0.5 / 10) s and (light) joint 2,
         # started at q1 = 0.5, is done before it
