@@ -1,4 +1,4 @@
-"""Command line: ``dyngen derive|simulate|shoot|optimize|table1|crosscheck|bench``.
+"""Command line: ``dyngen derive|simulate|shoot|optimize|batch|table1|crosscheck|bench``.
 
 A thin layer: flags -> config dataclasses -> stage verbs -> text or ``--json``. Joints are
 numbered from 1 here, as in the paper. Bad input gives one line on stderr and exit 2.
@@ -247,51 +247,180 @@ def cmd_shoot(args) -> int:
 # ---------------------------------------------------------------------- optimize, table1
 
 def _synthesis_config(args, compiled):
+    """The search settings from the flags; ``compiled`` is a CompiledModel or a model."""
+    from dataclasses import fields
+
     from .shoot import ShootConfig
     from .synthesize import SynthesisConfig, moving_joints
 
     orders = None
     if getattr(args, "orders", None):
         orders = tuple(parse_order(o, "--orders") for o in args.orders)
-        moving = sorted(moving_joints(compiled.model))
+        moving = sorted(moving_joints(getattr(compiled, "model", compiled)))
         for o, text in zip(orders, args.orders):
             if sorted(o) != moving:
                 raise CliError(f"--orders {text}: must be a permutation of the moving joints "
                                f"{','.join(str(k + 1) for k in moving)} (numbered from 1)")
+    _check_int(args.workers, "--workers", 1)
+    extra = {}
+    if getattr(args, "no_verify", False) and "verify" in {f.name for f in fields(SynthesisConfig)}:
+        extra["verify"] = False
     return SynthesisConfig(orders=orders, scan_points=args.scan_points, workers=args.workers,
-                           shoot=ShootConfig(tol=args.tol or 1e-10, simulate=_simulate_config(args)))
+                           shoot=ShootConfig(tol=args.tol or 1e-10, simulate=_simulate_config(args)), **extra)
 
 
-def _progress(args):
-    if args.json or not sys.stderr.isatty():
+def _check_int(value, flag: str, minimum: int) -> int:
+    """An integer flag >= minimum (one-line error naming the flag)."""
+    if value is None or isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise CliError(f"{flag}: expected an integer >= {minimum}, got {value!r}")
+    return value
+
+
+def _check_seconds(value, flag: str):
+    """A finite number of seconds > 0, or None."""
+    if value is not None and not (0 < value < math.inf):
+        raise CliError(f"{flag}: expected a finite number of seconds > 0, got {value!r}")
+    return value
+
+
+def _campaign_config(args):
+    from .campaign import CampaignConfig
+
+    from .campaign import DEFAULT_MAX_ORDERS
+
+    max_orders = DEFAULT_MAX_ORDERS if args.max_orders is None else _check_int(args.max_orders, "--max-orders", 1)
+    return CampaignConfig(max_orders=max_orders,
+                          time_limit=_check_seconds(args.time_limit, "--time-limit"),
+                          stream=args.stream, csv=args.csv, resume=args.resume, dask=args.dask)
+
+
+def _progress_bar(args, total: int, initial: int, desc: str):
+    """A tqdm bar on stderr (orders done, best T so far, ETA): shown when stderr is a
+    terminal or with --progress; None otherwise. stdout is never written."""
+    if not (getattr(args, "progress", False) or sys.stderr.isatty()):
         return None
+    from tqdm import tqdm
+
+    tqdm.monitor_interval = 0  # no monitor thread (worker processes are forked)
+    return tqdm(total=total, initial=initial, desc=desc, unit="order", file=sys.stderr, dynamic_ncols=True,
+                mininterval=0.2, smoothing=0.1)
+
+
+def _progress(bar):
+    """``progress(done, total, order_result)`` updating ``bar`` with the best T so far."""
+    if bar is None:
+        return None
+    best = [math.inf]
 
     def show(done, total, res):
-        order = ",".join(str(k + 1) for k in res.order)
-        print(f"\r[{done}/{total}] order ({order}): T = {res.T:.4f} s", end="\n" if done == total else "",
-              file=sys.stderr, flush=True)
+        if res.success and res.T < best[0]:
+            best[0] = res.T
+        bar.update(done - bar.n)
+        if math.isfinite(best[0]):
+            bar.set_postfix_str(f"best T = {best[0]:.4f} s", refresh=False)
     return show
 
 
+EXIT_TIME_LIMIT = 3
+EXIT_INTERRUPTED = 130
+
+
 def cmd_optimize(args) -> int:
+    """Exit codes: 0 a P0-control over all orders; 1 none exists (infeasible or
+    infeasible_static); 2 bad input; 3 time limit (best so far printed); 130 Ctrl-C (best so
+    far printed)."""
     from . import report
-    from .simulate import Simulator
+    from .campaign import check_order_count, read_stream
     from .synthesize import synthesize
 
-    compiled = build(args.model)
-    result = synthesize(compiled, config=_synthesis_config(args, compiled), progress=_progress(args))
+    from .build import build_model
+
+    model = load(args.model)
+    config = _synthesis_config(args, model)
+    campaign = _campaign_config(args)
+    total = check_order_count(model, config, campaign.max_orders)  # refuse before building
+    compiled = build_model(model)
+    resumed = len(read_stream(campaign.resume, compiled, config)) if campaign.resume else 0
+    bar = _progress_bar(args, total, resumed, f"{compiled.model.name}: {total} orders")
+    try:
+        result = synthesize(compiled, config=config, progress=_progress(bar), campaign=campaign)
+    finally:
+        if bar is not None:
+            bar.close()
     figures = _optimize_figures(args, compiled, result) if args.plot else []
-    if args.csv:
-        report.write_orders_csv(result, Path(args.csv))
     if args.json:
-        doc = report.synthesis_json(result)
+        doc = _optimize_json(result)
         doc["figures"] = [str(f) for f in figures]
         emit_json(doc)
     else:
-        report.print_order_table(result, compiled.model)
+        _print_optimize(result, compiled.model)
         for f in figures:
             print(f"figure: {f}")
-    return 0 if result.best is not None else EXIT_FAILED
+    return {"optimal": 0, "time_limit": EXIT_TIME_LIMIT, "interrupted": EXIT_INTERRUPTED}.get(
+        result.status, EXIT_FAILED)
+
+
+def _optimize_json(result) -> dict:
+    from . import report
+
+    doc = report.synthesis_json(result)
+    doc.update({"status": result.status, "message": result.message, "orders_done": result.orders_done,
+                "orders_total": result.orders_total})
+    static = result.static
+    if static is not None:
+        if static.violation is not None:
+            doc.update({k: v for k, v in static.violation.as_json().items() if k in ("joint", "needed", "bound")})
+            doc["pose"] = static.violation.pose
+        doc["static_warnings"] = [w.as_json() for w in static.path_warnings]
+    return doc
+
+
+def _print_optimize(result, model) -> None:
+    from . import report
+
+    if result.status == "infeasible_static":
+        print(f"infeasible_static: {result.message}")
+        return
+    if result.static is not None:
+        for w in result.static.path_warnings:
+            print(f"warning: {w.message(model)} (a moving joint may pass it; the search goes on)")
+    report.print_order_table(result, model)
+    if result.status in ("time_limit", "interrupted"):
+        print(f"{result.status}: {result.orders_done} of {result.orders_total} orders done "
+              f"({result.orders_total - result.orders_done} left); {result.message}")
+
+
+def cmd_batch(args) -> int:
+    """Exit codes: 0 every task has a P0-control; 1 some task has none; 2 bad input."""
+    from .campaign import DEFAULT_MAX_ORDERS
+    from .tasks import output_kind, read_tasks, run_batch, write_records
+
+    compiled = build(args.model)
+    config = _synthesis_config(args, compiled)
+    max_orders = DEFAULT_MAX_ORDERS if args.max_orders is None else _check_int(args.max_orders, "--max-orders", 1)
+    if args.output:
+        output_kind(args.output)
+    tasks = read_tasks(args.tasks, compiled.model)
+    bar = _progress_bar(args, len(tasks), 0, f"{compiled.model.name}: {len(tasks)} tasks")
+    if bar is not None:
+        bar.unit = "task"
+    try:
+        records = run_batch(compiled, tasks, config, max_orders=max_orders, dask=args.dask,
+                            progress=None if bar is None else (lambda done, total: bar.update(done - bar.n)))
+    finally:
+        if bar is not None:
+            bar.close()
+    if args.output:
+        write_records(records, args.output)
+    if args.json:
+        emit_json({"model": compiled.model.name, "tasks": records})
+    elif not args.output:
+        for record in records:
+            print(json.dumps(record))
+    else:
+        solved = sum(r["T"] is not None for r in records)
+        print(f"{len(records)} tasks, {solved} with a P0-control: {args.output}")
+    return 0 if all(r["T"] is not None for r in records) else EXIT_FAILED
 
 
 def _optimize_figures(args, compiled, result) -> list[Path]:
@@ -451,7 +580,7 @@ def cmd_bench(args) -> int:
 
 COMMANDS = {"derive": cmd_derive, "simulate": cmd_simulate, "shoot": cmd_shoot,
             "optimize": cmd_optimize, "table1": cmd_table1,
-            "crosscheck": cmd_crosscheck, "bench": cmd_bench}
+            "crosscheck": cmd_crosscheck, "bench": cmd_bench, "batch": cmd_batch}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -482,6 +611,18 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--full", action="store_true", help="print M and N even when they are large")
     _extend_parser(add)
     return parser
+
+
+def _campaign_flags(p) -> None:
+    """optimize's flags for large searches (docs/DESIGN.md section 3)."""
+    p.add_argument("--max-orders", type=int, default=None,
+                   help="refuse searches with more orders than this (default 5040 = 7!)")
+    p.add_argument("--time-limit", type=float, metavar="S", help="stop after S seconds with the best so far")
+    p.add_argument("--stream", metavar="FILE", help="write each order as one JSON line to FILE as it ends")
+    p.add_argument("--resume", metavar="FILE", help="continue the search stopped in this stream file")
+    p.add_argument("--progress", action="store_true", help="show the progress bar even when stderr is not a terminal")
+    p.add_argument("--dask", metavar="ADDRESS", help="run orders on a Dask scheduler (host:port) or 'local'")
+    p.add_argument("--no-verify", action="store_true", help="skip the NLP check of the best order")
 
 
 def _extend_parser(add) -> None:
@@ -518,8 +659,22 @@ def _extend_parser(add) -> None:
             p.add_argument("--workers", type=int, default=1, help="parallel processes over orders")
             p.add_argument("--scan-points", type=int, default=21, help="start values scanned per coordinate")
             p.add_argument("--tol", type=float, help="shooting tolerance on |F - q^f| (default 1e-10)")
+            _campaign_flags(p)
             integrator(p)
-        p.add_argument("--csv", metavar="FILE", help="also write the table as CSV")
+        p.add_argument("--csv", metavar="FILE", help="also write the table as CSV"
+                       + (" (a row per order, written as it ends)" if name == "optimize" else ""))
+
+    p = add("batch", "P0-control of every task (row) of TASKS.csv for one model")
+    p.add_argument("tasks", metavar="TASKS.csv", help="columns start, target (space-separated values in "
+                   "coordinate order) and optionally upper, lower")
+    p.add_argument("--output", metavar="FILE", help="write the records to FILE (.csv, .jsonl or .ndjson)")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes over tasks")
+    p.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (host:port) or 'local'")
+    p.add_argument("--max-orders", type=int, default=None, help="refuse tasks with more orders (default 5040)")
+    p.add_argument("--progress", action="store_true", help="show the progress bar even when stderr is not a terminal")
+    p.add_argument("--scan-points", type=int, default=21, help="start values scanned per coordinate")
+    p.add_argument("--tol", type=float, help="shooting tolerance on |F - q^f| (default 1e-10)")
+    integrator(p)
 
     p = add("crosscheck", "cross-check the P0-control by direct optimization (CasADi + IPOPT)")
     p.add_argument("--orders", nargs="+", metavar="ORDER", help="orders searched by the synthesis")

@@ -88,6 +88,8 @@ def moving_joints(model) -> tuple[int, ...]:
 
 
 def all_orders(model) -> tuple[tuple[int, ...], ...]:
+    """Every order as a tuple (small searches only; the search itself generates them lazily,
+    :func:`dyngen.campaign.iter_orders`)."""
     return tuple(itertools.permutations(moving_joints(model)))
 
 
@@ -238,39 +240,16 @@ def _certify(search: _OrderSearch, p: list[float], T: float) -> str:
     return text
 
 
-def _order_worker(args):
-    model, order, config = args
-    from .build import build_model
-
-    return optimize_order(build_model(model), order, config)
-
-
-def synthesize(compiled, *, config: SynthesisConfig = SynthesisConfig(), progress=None) -> SynthesisResult:
+def synthesize(compiled, *, config: SynthesisConfig = SynthesisConfig(), progress=None, campaign=None):
     """The P0-control: the minimum-time P-control over orders and start values.
 
     ``progress(done, total, order_result)`` is called after each order. With
-    ``config.workers > 1`` orders run in parallel processes.
+    ``config.workers > 1`` orders run in parallel processes. ``campaign``
+    (:class:`dyngen.campaign.CampaignConfig`) sets limits, output streams, resume and Dask;
+    the search itself is :func:`dyngen.campaign.run_search`, which returns a
+    :class:`dyngen.campaign.CampaignResult` (a :class:`SynthesisResult` with ``status``,
+    ``orders_done`` and ``orders_total``).
     """
-    t0 = time.perf_counter()
-    orders = config.orders or all_orders(compiled.model)
-    results: list[OrderResult] = []
-    if config.workers > 1 and len(orders) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+    from .campaign import CampaignConfig, run_search
 
-        with ProcessPoolExecutor(max_workers=config.workers) as pool:
-            jobs = [(compiled.model, order, config) for order in orders]
-            for k, res in enumerate(pool.map(_order_worker, jobs)):
-                results.append(res)
-                if progress:
-                    progress(k + 1, len(orders), res)
-    else:
-        sim = Simulator(compiled, config.shoot.simulate)
-        for k, order in enumerate(orders):
-            res = optimize_order(compiled, order, config, sim)
-            results.append(res)
-            if progress:
-                progress(k + 1, len(orders), res)
-    feasible = [r for r in results if r.success]
-    best = min(feasible, key=lambda r: r.T) if feasible else None
-    return SynthesisResult(best=best, orders=tuple(results), simulations=sum(r.simulations for r in results),
-                           seconds=time.perf_counter() - t0)
+    return run_search(compiled, config, campaign or CampaignConfig(), progress)
