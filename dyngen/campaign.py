@@ -8,7 +8,8 @@ stays :func:`dyngen.synthesize.optimize_order`; around it this module
 2. checks the static holding forces of the task first (:mod:`dyngen.feasibility`): a pose
    that cannot be held ends the search at once with status ``infeasible_static``;
 3. streams each finished order as one JSON line (``stream``) and one CSV row (``csv``),
-   flushed as it ends, and continues a stopped search from such a stream (``resume``);
+   flushed as it ends, and continues a stopped search from such a stream (``resume``; the
+   new orders are appended to it unless another ``stream`` is given);
 4. stops at ``time_limit`` (checked as each order, or each chunk of orders, ends) or on
    Ctrl-C with the best order so far (status ``time_limit`` or ``interrupted``);
 5. runs orders in worker processes (``SynthesisConfig.workers``) or on a Dask cluster
@@ -226,12 +227,13 @@ def read_stream(path, compiled, config: SynthesisConfig) -> dict[int, OrderResul
     if not isinstance(header, dict) or header.get("dyngen_stream") != STREAM_VERSION:
         raise CampaignError(f"--resume {path}: not a stream file of dyngen optimize --stream (bad first line)")
     ours = search_identity(compiled, config)
-    for key, what in (("model", "model"), ("model_hash", "model's dynamics"), ("task", "task or bounds"),
+    for key, what in (("model", "model"), ("model_hash", "model dynamics"), ("task", "task or bounds"),
                       ("settings", "search settings")):
         if header.get(key) != ours[key]:
-            raise CampaignError(f"--resume {path}: the stream was written for another {what} "
-                                f"({_short(header.get(key))} here {_short(ours[key])}); use the same model, "
-                                "task and flags, or start without --resume")
+            where, theirs, here = _difference(header.get(key), ours[key], key)
+            raise CampaignError(f"--resume {path}: the stream belongs to another {what} ({where} is {_short(theirs)} "
+                                f"in the file, {_short(here)} here); use the same model, task and flags, or start "
+                                "without --resume")
     done: dict[int, OrderResult] = {}
     for k, line in enumerate(lines[1:], start=2):
         try:
@@ -242,6 +244,15 @@ def read_stream(path, compiled, config: SynthesisConfig) -> dict[int, OrderResul
                 break  # a line cut short by a killed run
             raise CampaignError(f"--resume {path}: line {k} is not an order record") from None
     return done
+
+
+def _difference(a, b, where: str):
+    """The first place where two JSON values differ: (path, a's value, b's value)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                return _difference(a.get(k), b.get(k), f"{where}.{k}")
+    return where, a, b
 
 
 def _short(value) -> str:
@@ -352,6 +363,8 @@ def run_search(compiled, config: SynthesisConfig = SynthesisConfig(),
     done = read_stream(campaign.resume, compiled, config) if campaign.resume is not None else {}
     resumed = len(done)
     header = {"dyngen_stream": STREAM_VERSION, **identity, "orders_total": total}
+    if campaign.resume is not None and campaign.stream is None:  # a resumed stream keeps growing
+        campaign = dataclasses.replace(campaign, stream=campaign.resume)
     sink = _Sink(campaign, header, done)
     pending = ((i, o) for i, o in enumerate(iter_orders(model, config)) if i not in done)
     deadline = None if campaign.time_limit is None else t0 + campaign.time_limit

@@ -173,10 +173,12 @@ def connect(address: str, workers: int = 1):
                                "pip install 'dyngen[dask]'") from None
     import logging
 
+    for name in ("distributed", "tornado", "bokeh"):  # the scheduler's chatter is not our output
+        logging.getLogger(name).setLevel(logging.CRITICAL)
     if address == "local":
         n = workers if workers > 1 else (os.cpu_count() or 1)
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               scheduler_kwargs={"dashboard": False}, silence_logs=logging.CRITICAL)
         return Client(cluster), cluster
     try:
         return Client(address, timeout=15), None
@@ -208,8 +210,9 @@ def dask_chunks(address: str, workers: int, function, model, args: tuple, items,
         sizer = _ChunkSizer(n_workers, remaining, chunk)
         yield from _chunked_run(submit, wait_any, items, sizer, 2 * n_workers, seconds_of)
     finally:
-        for future in futures:
-            future.cancel()
+        unfinished = [f for f in futures if not f.done()]
+        if unfinished:
+            client.cancel(unfinished)
         client.close()
         if cluster is not None:
             cluster.close()
