@@ -181,7 +181,7 @@ def connect(address: str, workers: int = 1):
                                scheduler_kwargs={"dashboard": False}, silence_logs=logging.CRITICAL)
         return Client(cluster), cluster
     try:
-        return Client(address, timeout=15), None
+        return Client(address, timeout=10), None
     except (OSError, TimeoutError, ValueError) as exc:
         raise DistributedError(f"--dask {address}: cannot reach the Dask scheduler ({exc})") from None
 

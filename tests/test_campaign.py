@@ -29,9 +29,17 @@ G = 9.81
 FAST = SynthesisConfig(scan_points=11)
 
 
-def cli(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "dyngen", *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=timeout)
+@pytest.fixture
+def cli(capsys):
+    """Run ``dyngen ARGS`` in this process -> (exit code, stdout, stderr)."""
+    from dyngen.cli import main
+
+    def run(*args):
+        capsys.readouterr()
+        code = main([str(a) for a in args])
+        out = capsys.readouterr()
+        return subprocess.CompletedProcess(args, code, out.out, out.err)
+    return run
 
 
 def comparable(orders):
@@ -57,7 +65,7 @@ def test_orders_are_counted_and_generated_lazily():
     assert check_order_count(model, SynthesisConfig(), max_orders=math.factorial(12)) == math.factorial(12)
 
 
-def test_cli_refuses_a_search_above_the_limit_in_one_line():
+def test_cli_refuses_a_search_above_the_limit_in_one_line(cli):
     proc = cli("optimize", "planar12")
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
@@ -66,7 +74,7 @@ def test_cli_refuses_a_search_above_the_limit_in_one_line():
     assert proc.stdout == ""
 
 
-def test_max_orders_raises_and_lowers_the_limit():
+def test_max_orders_raises_and_lowers_the_limit(cli):
     refused = cli("optimize", "polar", "--max-orders", "1")
     assert refused.returncode == 2 and "2 orders" in refused.stderr
     ok = cli("optimize", "polar", "--max-orders", "2", "--json", "--scan-points", "11")
@@ -131,7 +139,7 @@ def test_static_check_planar2r_shoulder_closed_form(compiled_models):
     assert static_check(base).feasible
 
 
-def test_cli_infeasible_static_json_and_text(tmp_path):
+def test_cli_infeasible_static_json_and_text(tmp_path, cli):
     needed = 2.0 * G * 0.5 * math.sin(1.0)
     path = tmp_path / "pendulum.toml"
     path.write_text(f"""
@@ -215,7 +223,7 @@ def test_time_limit_then_resume_equals_an_uninterrupted_run(cylindrical_referenc
     assert all(json.loads(line) for line in stream.read_text().splitlines())
 
 
-def test_resume_of_another_search_is_a_one_line_error(cylindrical_reference, tmp_path, compiled_models):
+def test_resume_of_another_search_is_a_one_line_error(cylindrical_reference, tmp_path, compiled_models, cli):
     compiled, _ = cylindrical_reference
     stream = tmp_path / "run.jsonl"
     run_search(compiled, FAST, CampaignConfig(stream=stream), progress=interrupt_after(1))
@@ -259,7 +267,7 @@ def test_ctrl_c_prints_the_best_so_far_and_exits_130(tmp_path, workers):
 
 # ------------------------------------------------------------------------------ progress
 
-def test_progress_bar_on_stderr_keeps_json_pure():
+def test_progress_bar_on_stderr_keeps_json_pure(cli):
     proc = cli("optimize", "polar", "--json", "--progress", "--scan-points", "11")
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(proc.stdout)
@@ -269,7 +277,7 @@ def test_progress_bar_on_stderr_keeps_json_pure():
     assert quiet.stderr == "" and json.loads(quiet.stdout)["best"]["T"] == doc["best"]["T"]
 
 
-def test_bad_time_limit_is_a_one_line_error():
+def test_bad_time_limit_is_a_one_line_error(cli):
     for value in ("0", "-1", "nan", "inf"):
         proc = cli("optimize", "polar", "--time-limit", value)
         assert proc.returncode == 2 and "--time-limit" in proc.stderr
