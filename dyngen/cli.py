@@ -622,7 +622,7 @@ def _campaign_flags(p) -> None:
     p.add_argument("--resume", metavar="FILE", help="continue the search stopped in this stream file")
     p.add_argument("--progress", action="store_true", help="show the progress bar even when stderr is not a terminal")
     p.add_argument("--dask", metavar="ADDRESS", help="run orders on a Dask scheduler (host:port) or 'local'")
-    p.add_argument("--no-verify", action="store_true", help="skip the NLP check of the best order")
+    p.add_argument("--no-verify", action="store_true", help="skip the NLP check of the best order (where the search makes one)")
 
 
 def _extend_parser(add) -> None:

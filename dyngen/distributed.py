@@ -135,12 +135,17 @@ def pool_chunks(compiled, workers: int, function, args: tuple, items, remaining:
     _PARENT[key] = compiled
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_ignore_sigint)
     sizer = _ChunkSizer(workers, remaining, chunk)
+    finished = False
     try:
         yield from _chunked_run(lambda part: pool.submit(function, compiled.model, *args, part),
                                 lambda fs: wait(fs, return_when=FIRST_COMPLETED)[0], items, sizer,
                                 2 * workers, seconds_of)
+        finished = True
     finally:
-        stop_pool(pool)
+        if finished:
+            pool.shutdown(wait=True)
+        else:  # stopped early (time limit, Ctrl-C, an error): do not wait for running chunks
+            stop_pool(pool)
         _PARENT.pop(key, None)
 
 

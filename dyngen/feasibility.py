@@ -16,7 +16,7 @@ simulation is not a solved motion, and on the built-in models it flags feasible 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -66,7 +66,7 @@ class StaticCheck:
 
     violation: StaticViolation | None
     path_warnings: tuple[StaticViolation, ...]
-    forces: np.ndarray
+    forces: np.ndarray = field(repr=False)
     seconds: float
 
     @property
