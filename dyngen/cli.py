@@ -310,14 +310,16 @@ def _progress(bar):
     """``progress(done, total, order_result)`` updating ``bar`` with the best T so far."""
     if bar is None:
         return None
-    best = [math.inf]
+    best, seen = [math.inf], [0, 0]  # best T; orders and simulations seen by this run
 
     def show(done, total, res):
         if res.success and res.T < best[0]:
             best[0] = res.T
+        seen[0] += 1
+        seen[1] += res.simulations
         bar.update(done - bar.n)
-        if math.isfinite(best[0]):
-            bar.set_postfix_str(f"best T = {best[0]:.4f} s", refresh=False)
+        text = f"best T = {best[0]:.4f} s" if math.isfinite(best[0]) else "no P-control yet"
+        bar.set_postfix_str(f"{text}, {seen[1] / seen[0]:,.0f} simulations/order", refresh=False)
     return show
 
 

@@ -25,6 +25,7 @@ from typing import Callable, Iterator
 
 from .errors import DyngenError
 
+CONNECT_TIMEOUT = 10.0  # s to reach a Dask scheduler
 _PARENT: dict = {}  # model key -> CompiledModel of the parent, inherited by forked workers
 _LOCAL = threading.local()
 
@@ -186,7 +187,7 @@ def connect(address: str, workers: int = 1):
                                scheduler_kwargs={"dashboard": False}, silence_logs=logging.CRITICAL)
         return Client(cluster), cluster
     try:
-        return Client(address, timeout=10), None
+        return Client(address, timeout=CONNECT_TIMEOUT), None
     except (OSError, TimeoutError, ValueError) as exc:
         raise DistributedError(f"--dask {address}: cannot reach the Dask scheduler ({exc})") from None
 

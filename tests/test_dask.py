@@ -109,9 +109,11 @@ def test_cli_optimize_on_dask(dask_processes, capsys):
     assert [drop(o) for o in remote["orders"]] == [drop(o) for o in serial["orders"]]
 
 
-def test_unreachable_scheduler_is_a_one_line_error(capsys):
+def test_unreachable_scheduler_is_a_one_line_error(capsys, monkeypatch):
+    from dyngen import distributed as dd
     from dyngen.cli import main
 
+    monkeypatch.setattr(dd, "CONNECT_TIMEOUT", 2.0)
     code = main(["optimize", "polar", "--dask", f"tcp://127.0.0.1:{free_port()}"])
     err = capsys.readouterr().err
     assert code == 2 and "cannot reach the Dask scheduler" in err and len(err.strip().splitlines()) == 1
