@@ -354,18 +354,19 @@ def run_search(compiled, config: SynthesisConfig = SynthesisConfig(),
     t0 = time.perf_counter()
     model = compiled.model
     total = check_order_count(model, config, campaign.max_orders)
-    static = static_check(compiled) if campaign.static_check else None
-    if static is not None and static.violation is not None:
-        return CampaignResult(best=None, orders=(), simulations=0, seconds=time.perf_counter() - t0,
-                              status="infeasible_static", message=static.violation.message(model),
-                              orders_done=0, orders_total=total, static=static)
     identity = search_identity(compiled, config)
     done = read_stream(campaign.resume, compiled, config) if campaign.resume is not None else {}
     resumed = len(done)
     header = {"dyngen_stream": STREAM_VERSION, **identity, "orders_total": total}
     if campaign.resume is not None and campaign.stream is None:  # a resumed stream keeps growing
         campaign = dataclasses.replace(campaign, stream=campaign.resume)
-    sink = _Sink(campaign, header, done)
+    static = static_check(compiled) if campaign.static_check else None
+    sink = _Sink(campaign, header, done)  # files exist (header only) even when nothing is searched
+    if static is not None and static.violation is not None:
+        sink.close()
+        return CampaignResult(best=None, orders=(), simulations=0, seconds=time.perf_counter() - t0,
+                              status="infeasible_static", message=static.violation.message(model),
+                              orders_done=0, orders_total=total, static=static)
     pending = ((i, o) for i, o in enumerate(iter_orders(model, config)) if i not in done)
     deadline = None if campaign.time_limit is None else t0 + campaign.time_limit
     status = None

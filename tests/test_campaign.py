@@ -161,8 +161,10 @@ lower = [{-0.999 * needed!r}]
 start = [0.0]
 target = [1.0]
 """)
-    proc = cli("optimize", str(path), "--json")
+    proc = cli("optimize", str(path), "--json", "--csv", tmp_path / "orders.csv", "--stream", tmp_path / "s.jsonl")
     assert proc.returncode == 1, proc.stderr
+    assert (tmp_path / "orders.csv").read_text().splitlines() == ["order,start,switch,final,T,status"]
+    assert len((tmp_path / "s.jsonl").read_text().splitlines()) == 1  # the header: nothing was searched
     doc = json.loads(proc.stdout)
     assert doc["status"] == "infeasible_static" and doc["best"] is None and doc["orders"] == []
     assert doc["joint"] == 1 and abs(doc["needed"] - needed) <= 1e-12 * needed
