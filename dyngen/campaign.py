@@ -99,7 +99,8 @@ class CampaignResult(SynthesisResult):
 
     ``status`` is a :class:`SearchStatus` name in lower case; ``orders_done`` counts the
     orders finished (resumed ones included) of ``orders_total``; ``static`` is the static
-    check (None if skipped); ``resumed`` the orders read from the resume file.
+    check (None if skipped); ``resumed`` the orders read from the resume file;
+    ``output_error`` names a ``stream``/``csv`` write that failed (the search went on).
     """
 
     status: str = "optimal"
@@ -108,6 +109,7 @@ class CampaignResult(SynthesisResult):
     orders_total: int = 0
     static: StaticCheck | None = None
     resumed: int = 0
+    output_error: str = ""
 
 
 # ------------------------------------------------------------------------------ orders
@@ -264,9 +266,19 @@ class _Sink:
     """The stream and CSV files, one line per finished order, flushed at once."""
 
     CSV_COLUMNS = ["order", "start", "switch", "final", "T", "status"]
+    error = ""
 
     def __init__(self, campaign: CampaignConfig, header: dict, resumed: dict[int, OrderResult]):
         self.stream = self.csv = self._writer = None
+        try:
+            self._open(campaign, header, resumed)
+        except OSError as exc:
+            self.close()
+            flag, name = ("--csv", campaign.csv) if self.stream is not None or campaign.stream is None \
+                else ("--stream", campaign.stream)
+            raise CampaignError(f"{flag} {name}: cannot write: {exc.strerror or exc}") from None
+
+    def _open(self, campaign: CampaignConfig, header: dict, resumed: dict[int, OrderResult]) -> None:
         if campaign.stream is not None:
             path = Path(campaign.stream)
             same = campaign.resume is not None and _same_file(path, Path(campaign.resume))
@@ -290,17 +302,29 @@ class _Sink:
             self.csv.flush()
 
     def write(self, index: int, res: OrderResult) -> None:
-        if self.stream is not None:
-            self.stream.write(json.dumps(order_record(index, res)) + "\n")
-            self.stream.flush()
-        if self._writer is not None:
-            self._writer.writerow(csv_row(res))
-            self.csv.flush()
+        """Write one order; a failed write (e.g. a full disk) is kept in ``error`` and that
+        file is not written again, so the search and its printed result go on."""
+        for fh, line in ((self.stream, lambda: json.dumps(order_record(index, res)) + "\n"),
+                         (self.csv, None)):
+            if fh is None or fh.closed:
+                continue
+            try:
+                if line is not None:
+                    fh.write(line())
+                else:
+                    self._writer.writerow(csv_row(res))
+                fh.flush()
+            except OSError as exc:
+                self.error = self.error or f"{fh.name}: writing failed: {exc.strerror or exc}"
+                fh.close()
 
     def close(self) -> None:
         for fh in (self.stream, self.csv):
-            if fh is not None:
-                fh.close()
+            if fh is not None and not fh.closed:
+                try:
+                    fh.close()
+                except OSError as exc:
+                    self.error = self.error or f"{fh.name}: writing failed: {exc.strerror or exc}"
 
 
 def csv_row(o: OrderResult) -> list[str]:
@@ -396,7 +420,8 @@ def run_search(compiled, config: SynthesisConfig = SynthesisConfig(),
         status = SearchStatus.OPTIMAL if best is not None else SearchStatus.INFEASIBLE
     return CampaignResult(best=best, orders=orders, simulations=sum(r.simulations for r in orders),
                           seconds=time.perf_counter() - t0, status=status.name.lower(), message=status.value,
-                          orders_done=len(done), orders_total=total, static=static, resumed=resumed)
+                          orders_done=len(done), orders_total=total, static=static, resumed=resumed,
+                          output_error=sink.error)
 
 
 def _runner(compiled, config, campaign, pending, remaining) -> Iterator[list[tuple[int, OrderResult]]]:

@@ -288,6 +288,8 @@ def _campaign_config(args):
 
     from .campaign import DEFAULT_MAX_ORDERS
 
+    _not_an_input(args.csv, "--csv", args.model, args.resume)
+    _not_an_input(args.stream, "--stream", args.model)
     max_orders = DEFAULT_MAX_ORDERS if args.max_orders is None else _check_int(args.max_orders, "--max-orders", 1)
     return CampaignConfig(max_orders=max_orders,
                           time_limit=_check_seconds(args.time_limit, "--time-limit"),
@@ -358,6 +360,9 @@ def cmd_optimize(args) -> int:
         _print_optimize(result, compiled.model)
         for f in figures:
             print(f"figure: {f}")
+    if result.output_error:  # the result is printed; the lost file is reported after it
+        print(f"dyngen optimize: error: {result.output_error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     return {"optimal": 0, "time_limit": EXIT_TIME_LIMIT, "interrupted": EXIT_INTERRUPTED}.get(
         result.status, EXIT_FAILED)
 
@@ -400,9 +405,11 @@ def cmd_batch(args) -> int:
     compiled = build(args.model)
     config = _synthesis_config(args, compiled)
     max_orders = DEFAULT_MAX_ORDERS if args.max_orders is None else _check_int(args.max_orders, "--max-orders", 1)
-    if args.output:
-        output_kind(args.output)
     tasks = read_tasks(args.tasks, compiled.model)
+    if args.output:
+        _not_an_input(args.output, "--output", args.tasks, args.model)
+        output_kind(args.output)
+        _check_writable(Path(args.output), "--output")
     bar = _progress_bar(args, len(tasks), 0, f"{compiled.model.name}: {len(tasks)} tasks")
     if bar is not None:
         bar.unit = "task"
@@ -412,17 +419,44 @@ def cmd_batch(args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    output_error = ""
     if args.output:
-        write_records(records, args.output)
+        try:
+            write_records(records, args.output)
+        except OSError as exc:
+            output_error = f"--output {args.output}: writing failed: {exc.strerror or exc}"
     if args.json:
         emit_json({"model": compiled.model.name, "tasks": records})
-    elif not args.output:
+    elif not args.output or output_error:
         for record in records:
             print(json.dumps(record))
     else:
         solved = sum(r["T"] is not None for r in records)
         print(f"{len(records)} tasks, {solved} with a P0-control: {args.output}")
+    if output_error:
+        print(f"dyngen batch: error: {output_error}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     return 0 if all(r["T"] is not None for r in records) else EXIT_FAILED
+
+
+def _not_an_input(path, flag: str, *inputs) -> None:
+    """Refuse an output path that is one of the command's input files."""
+    if path is None:
+        return
+    for item in inputs:
+        if item is not None and Path(item).exists() and Path(path).resolve() == Path(item).resolve():
+            raise CliError(f"{flag} {path}: is an input of this command (it would be overwritten)")
+
+
+def _check_writable(path: Path, flag: str) -> None:
+    """Refuse, before any work, an output file that cannot be created (never an existing input)."""
+    if path.is_dir():
+        raise CliError(f"{flag} {path}: is a directory")
+    try:
+        with open(path, "a"):
+            pass
+    except OSError as exc:
+        raise CliError(f"{flag} {path}: cannot write: {exc.strerror or exc}") from None
 
 
 def _optimize_figures(args, compiled, result) -> list[Path]:

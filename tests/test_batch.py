@@ -124,3 +124,14 @@ def test_read_tasks_rejects_a_task_outside_the_limits(compiled_models, tmp_path)
     path.write_text("start,target\n0 0 0,2 1 5\n")
     with pytest.raises(CampaignError, match="row 1"):
         read_tasks(path, compiled_models("cylindrical").model)
+
+
+def test_unwritable_output_is_refused_before_work(cli, tasks_file, tmp_path):
+    proc = cli("batch", "polar", tasks_file, "--output", tmp_path / "missing" / "out.csv")
+    assert proc.returncode == 2 and "cannot write" in proc.stderr and proc.stdout == ""
+
+
+def test_output_onto_the_task_file_is_refused(cli, tasks_file):
+    proc = cli("batch", "polar", tasks_file, "--output", tasks_file.with_suffix(".csv"))
+    assert proc.returncode == 2 and "is an input" in proc.stderr
+    assert tasks_file.read_text() == TASKS

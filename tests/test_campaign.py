@@ -300,3 +300,11 @@ def test_synthesize_is_the_entry_point(compiled_models):
     result = synthesize(compiled_models("polar"), config=FAST)
     assert result.status == "optimal" and result.orders_total == 2
     assert result.best.order == (0, 1) and abs(result.best.T - 2.1147) < 1e-4
+
+
+def test_unwritable_stream_or_csv_is_a_one_line_error_before_the_search(cli, tmp_path):
+    for flag in ("--stream", "--csv"):
+        proc = cli("optimize", "polar", flag, tmp_path / "missing" / "out.txt")
+        assert proc.returncode == 2 and proc.stdout == ""
+        assert proc.stderr.startswith(f"dyngen optimize: error: {flag} ") and "cannot write" in proc.stderr
+        assert len(proc.stderr.strip().splitlines()) == 1
