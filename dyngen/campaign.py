@@ -37,7 +37,8 @@ import numpy as np
 
 from .errors import DyngenError
 from .feasibility import StaticCheck, static_check
-from .synthesize import OrderResult, SynthesisConfig, SynthesisResult, moving_joints, optimize_order
+from .synthesize import (OrderResult, OrderStatus, SynthesisConfig, SynthesisResult, moving_joints,
+                         optimize_order)
 
 DEFAULT_MAX_ORDERS = 5040  # 7! orders; a larger search must be asked for (max_orders)
 CHUNK_SECONDS = 0.25  # target duration of one chunk of orders sent to a worker (s)
@@ -204,7 +205,8 @@ def order_from_record(record: dict, compiled, config: SynthesisConfig) -> OrderR
             message=record["message"], method=config.shoot.method, order=order, start_values=start,
             switch_values=switch, final=final, residual=final - qf, T=T, iterations=0, simulations=0,
             seconds=0.0, simulation=None)
-    return OrderResult(order=order, start_values=start, shooting=shooting, T=T, status=record["status"],
+    return OrderResult(order=order, start_values=start, shooting=shooting, T=T,
+                       status=OrderStatus[str(record["status"]).upper()],
                        message=record["message"], certificate=record["certificate"], scan=(),
                        shoots=int(record["shoots"]), simulations=int(record["simulations"]),
                        seconds=float(record["seconds"]))
