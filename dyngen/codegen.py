@@ -15,12 +15,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
-import sympy as sp
 
 from ._templating import TEMPLATE_DIR, output_name, render_template
-from .derive import EquationsOfMotion, postorder
+from .dynamics import Dynamics as EquationsOfMotion
+from .dynamics import casadi_functions, closed_form_functions  # noqa: F401 (re-exported)
 from .errors import CodegenError
-from .functions import ModelFunctions, build_functions
+from .functions import ModelFunctions
+from .translate import sympy_to_casadi  # noqa: F401 (re-exported)
 from .pcontrol.abi import abi_context
 from .pcontrol.integrators import DEFAULT_METHOD, INTEGRATORS
 
@@ -29,98 +30,6 @@ GENERATOR_VERSION = "2"  # bump when the generated code changes for the same mod
 TEMPLATES = ("c/dyngen_model.h.jinja",)
 #: The static P-control driver, copied as it is into every build.
 DRIVER = "c/dyngen_pcontrol.c"
-
-_UNARY = {
-    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan, sp.asin: ca.asin, sp.acos: ca.acos,
-    sp.atan: ca.atan, sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.tanh: ca.tanh, sp.exp: ca.exp,
-    sp.log: ca.log, sp.Abs: ca.fabs, sp.sign: ca.sign,
-}
-
-
-def sympy_to_casadi(exprs: list[sp.Expr], symbols: dict[sp.Symbol, object]) -> list[ca.SX]:
-    """Translate sympy expressions to CasADi SX, sharing common subtrees.
-
-    ``symbols`` maps every free symbol to an SX variable or a number. Iterative (no
-    recursion limit) and memoized on sympy nodes, so DAG-shaped expressions from the
-    recursive formulation stay linear in size.
-    """
-    memo: dict[sp.Basic, ca.SX] = {}
-    roots = [sp.sympify(e) for e in exprs]
-    for node in postorder(roots):
-        memo[node] = _node_to_casadi(node, memo, symbols)
-    return [memo[r] for r in roots]
-
-
-def _node_to_casadi(node: sp.Basic, memo: dict, symbols: dict) -> ca.SX:
-    if node.is_Symbol:
-        if node not in symbols:
-            raise CodegenError(f"symbol {node} has no value")
-        return ca.SX(symbols[node]) if isinstance(symbols[node], (int, float)) else symbols[node]
-    if node.is_Number or node is sp.pi or node is sp.E:
-        return ca.SX(float(node))
-    args = [memo[a] for a in node.args]
-    if node.is_Add:
-        total = args[0]
-        for a in args[1:]:
-            total = total + a
-        return total
-    if node.is_Mul:
-        prod = args[0]
-        for a in args[1:]:
-            prod = prod * a
-        return prod
-    if node.is_Pow:
-        base, expo = node.args
-        if expo == sp.Rational(1, 2):
-            return ca.sqrt(args[0])
-        if expo.is_Integer and abs(int(expo)) <= 4:
-            k = abs(int(expo))
-            value = args[0] if k == 1 else (args[0] * args[0] if k == 2 else ca.power(args[0], k))
-            return 1 / value if int(expo) < 0 else value
-        return ca.power(args[0], args[1])
-    if node.func == sp.atan2:
-        return ca.atan2(args[0], args[1])
-    if node.func in _UNARY:
-        return _UNARY[node.func](args[0])
-    raise CodegenError(f"cannot translate {node.func.__name__} to CasADi (in {node})")
-
-
-def casadi_functions(eom: EquationsOfMotion) -> ModelFunctions:
-    """The model's CasADi functions (parameters substituted by their values).
-
-    Serial arms get the cheaper (fewer held-dynamics instructions, the simulator's hot
-    function) of two equivalent forms: the closed form from sympy's M and N with a Cholesky
-    solve, O(N^3), cheaper for two links; or the recursive articulated-body algorithms of
-    :mod:`dyngen.featherstone`, O(N). Both agree to 1e-12 (tests/test_featherstone.py).
-    """
-    closed_form = closed_form_functions(eom)
-    if eom.method != "recursive" or eom.model.serial_arm is None:
-        return closed_form
-    from .featherstone import serial_arm_functions
-
-    recursive = serial_arm_functions(eom.model.name, eom.model.serial_arm)
-    if recursive.held_dynamics.n_instructions() < closed_form.held_dynamics.n_instructions():
-        return recursive
-    return closed_form
-
-
-def closed_form_functions(eom: EquationsOfMotion) -> ModelFunctions:
-    """Functions from the sympy M and N (the closed form; the reference for serial arms)."""
-    n = eom.n
-    q, qdot = ca.SX.sym("q", n), ca.SX.sym("qdot", n)
-    symbols: dict = {s: q[i] for i, s in enumerate(eom.q)}
-    symbols.update({s: qdot[i] for i, s in enumerate(eom.u)})
-    symbols.update(eom.parameters)
-    exprs = list(eom.mass_matrix) + list(eom.bias)
-    has_energy = eom.kinetic is not None and eom.potential is not None
-    if has_energy:
-        exprs += [eom.kinetic, eom.potential]
-    values = sympy_to_casadi(exprs, symbols)
-    M = ca.reshape(ca.vertcat(*values[: n * n]), n, n).T  # sympy iterates row-major
-    N = ca.vertcat(*values[n * n: n * n + n])
-    kinetic, potential = (values[-2], values[-1]) if has_energy else (None, None)
-    return build_functions(eom.model.name, q, qdot, M, N, kinetic, potential)
-
 
 @dataclass(frozen=True)
 class GeneratedSources:

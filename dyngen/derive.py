@@ -14,52 +14,20 @@ grows linearly with the number of links.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
 
 from .errors import DerivationError, ModelError
 from .model import ManipulatorModel
+from .dynamics import Dynamics
+from .translate import postorder
 
 SIMPLIFY_MAX_OPS = 120  # entries with more operations are left as derived (simplify is slow)
 
 
-@dataclass(frozen=True)
-class EquationsOfMotion:
-    """M(q) qddot + N(q, qdot) = R for one model.
-
-    ``mass_matrix`` (n x n) and ``bias`` (n x 1) are sympy matrices in the coordinate
-    symbols ``q``, velocity symbols ``u`` and the parameter symbols (values in
-    ``parameters``). ``kinetic``/``potential`` are None for ``[equations]`` models.
-    ``method`` is ``lagrange``, ``equations`` or ``recursive``.
-    """
-
-    model: ManipulatorModel
-    q: tuple[sp.Symbol, ...]
-    u: tuple[sp.Symbol, ...]
-    mass_matrix: sp.Matrix
-    bias: sp.Matrix
-    kinetic: sp.Expr | None
-    potential: sp.Expr | None
-    parameters: dict[sp.Symbol, float]
-    method: str
-    seconds: float = 0.0
-
-    @property
-    def n(self) -> int:
-        return len(self.q)
-
-    def numeric(self) -> tuple[sp.Matrix, sp.Matrix]:
-        """(M, N) with the parameter values substituted."""
-        subs = self.parameters
-        return self.mass_matrix.xreplace(subs), self.bias.xreplace(subs)
-
-    def operation_count(self) -> int:
-        """sympy operation count of M and N (shared subexpressions counted once)."""
-        exprs = list(self.mass_matrix) + list(self.bias)
-        replacements, reduced = sp.cse(exprs, optimizations=None)
-        return int(sum(sp.count_ops(e) for _, e in replacements) + sum(sp.count_ops(e) for e in reduced))
+EquationsOfMotion = Dynamics  # the former name of the result
 
 
 def _compact(expr: sp.Expr) -> sp.Expr:
@@ -90,8 +58,12 @@ def _lagrange(model: ManipulatorModel) -> tuple[sp.Matrix, sp.Matrix]:
     return M.applyfunc(_compact), N.applyfunc(_compact)
 
 
-def derive(model: ManipulatorModel) -> EquationsOfMotion:
+def derive(model: ManipulatorModel) -> Dynamics:
     """Derive M(q) and N(q, qdot) of ``model`` and check M at the task's start.
+
+    The one place where the model form is dispatched: ``[energy]`` by Lagrange's
+    equations, ``[equations]`` as given, a DH table or URDF (a body tree) by recursive
+    Newton-Euler (:func:`dyngen.serial.tree_equations`).
 
     Raises
     ------
@@ -101,6 +73,7 @@ def derive(model: ManipulatorModel) -> EquationsOfMotion:
     """
     t0 = time.perf_counter()
     kinetic, potential = model.kinetic, model.potential
+    tree, friction = None, ()
     if model.kinetic is not None:
         M, N = _lagrange(model)
         method, field_name = "lagrange", "[energy].kinetic"
@@ -110,26 +83,53 @@ def derive(model: ManipulatorModel) -> EquationsOfMotion:
         bad = sorted(str(s) for s in M.free_symbols if s in set(model.u))
         if bad:
             raise ModelError(f"{model.source}: [equations].mass_matrix: depends on velocities {bad}")
-    elif model.serial_arm is not None:
-        from .serial import serial_arm_equations
+    elif model.tree is not None:  # a DH table or a URDF
+        from .serial import link_bodies, tree_equations
 
-        eqs = serial_arm_equations(model.serial_arm, model.q, model.u)
-        M, N, kinetic, potential = eqs.mass_matrix, eqs.bias, eqs.kinetic, eqs.potential
+        if model.serial_arm is not None:
+            link_bodies(model.serial_arm)  # validates the DH table
+        tree = model.tree
+        if model.serial_arm is not None:
+            eqs = tree_equations(tree, model.q, model.u)
+            M, N, kinetic, potential = eqs.mass_matrix, eqs.bias, eqs.kinetic, eqs.potential
+        else:
+            M, N, kinetic, potential = _tree_from_casadi(tree, model.q, model.u)
         if model.n <= 2:  # two links: readable closed forms (simplify costs seconds beyond)
             M, N = M.applyfunc(_compact), N.applyfunc(_compact)
-        method, field_name = "recursive", "[serial_arm]"
+        method = "recursive"
+        field_name = "[serial_arm]" if model.serial_arm is not None else "[urdf]"
+        friction = tuple(float(b.friction) for b in tree.bodies)
     else:  # pragma: no cover - validate_model rejects this
         raise DerivationError(f"{model.source}: no dynamics given")
-    eom = EquationsOfMotion(model=model, q=model.q, u=model.u, mass_matrix=M, bias=N,
-                            kinetic=kinetic, potential=potential, parameters=model.parameter_symbols,
-                            method=method, seconds=time.perf_counter() - t0)
+    eom = Dynamics(model=model, q=model.q, u=model.u, mass_matrix=M, bias=N,
+                   kinetic=kinetic, potential=potential, parameters=model.parameter_symbols,
+                   method=method, seconds=time.perf_counter() - t0, name=model.name, tree=tree,
+                   friction=friction)
     _check_mass_matrix(eom, field_name)
     return eom
 
 
+def _tree_from_casadi(tree, q, u):
+    """(M, N, T, V) of a body tree in sympy, translated from the recursive algorithms'
+    CasADi graph (CRBA, RNEA, energy): linear in the number of bodies, with the generic
+    floating-point geometry of a URDF, where sympy's own Newton-Euler pass is slow."""
+    import casadi as ca
+
+    from .featherstone import crba, energy, rnea
+    from .translate import casadi_to_sympy
+
+    n = tree.n
+    qs, us = ca.SX.sym("q", n), ca.SX.sym("qdot", n)
+    kinetic, potential = energy(tree, qs, us)
+    f = ca.Function("tree", [qs, us], [ca.vec(crba(tree, qs)), rnea(tree, qs, us, ca.SX.zeros(n, 1)),
+                                      kinetic, potential], {"cse": True})
+    M, N, T, V = casadi_to_sympy(f, [list(q), list(u)])
+    return sp.Matrix(n, n, M).T, sp.Matrix(N), T[0], V[0]
+
+
 def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
     """M must be symmetric positive definite at the task's start (zero velocity)."""
-    from .codegen import sympy_to_casadi  # evaluates on the shared expression DAG
+    from .translate import sympy_to_casadi  # evaluates on the shared expression DAG
 
     model = eom.model
     n = eom.n
@@ -151,26 +151,6 @@ def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
     eig = np.linalg.eigvalsh(values)
     if eig.min() <= 1e-12 * max(1.0, eig.max()):
         raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")
-
-
-def postorder(exprs):
-    """Every distinct node of the expressions, children before parents, each once.
-
-    Iterative and linear in the size of the shared DAG (printing or ``subs`` would walk the
-    trees, which grow exponentially with the links of a serial arm)."""
-    seen: set = set()
-    for root in exprs:
-        stack = [(sp.sympify(root), False)]
-        while stack:
-            node, expanded = stack.pop()
-            if expanded:
-                yield node
-                continue
-            if node in seen:
-                continue
-            seen.add(node)
-            stack.append((node, True))
-            stack.extend((a, False) for a in reversed(node.args) if a not in seen)
 
 
 def tree_size(exprs) -> int:

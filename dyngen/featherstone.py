@@ -1,9 +1,10 @@
-"""Recursive dynamics of a serial arm in spatial (6D) vectors, written directly on CasADi SX.
+"""Recursive dynamics of a body tree in spatial (6D) vectors, written directly on CasADi SX.
 
 Featherstone's algorithms (R. Featherstone, *Rigid Body Dynamics Algorithms*, Springer
-2008, chapters 5-7) on the body chain of :mod:`dyngen.serial`, with the same conventions
-(standard or modified DH, revolute and prismatic joints, ``motor_inertia`` as armature on
-the joint's diagonal, gravity in the base frame):
+2008, chapters 5-7) on a :class:`dyngen.bodytree.BodyTree` (a DH table is converted by
+:func:`dyngen.bodytree.from_serial_arm`; revolute and prismatic joints, a chain or a tree,
+gravity in the base frame), with the joint terms of the tree (armature on M_ii, viscous
+damping and Coulomb friction in N):
 
 .. code:: text
 
@@ -13,17 +14,18 @@ the joint's diagonal, gravity in the base frame):
     hybrid_aba(q, qdot, R, moving) -> (qddot, R_full, pivot) O(n)   held joints
 
 No sympy and no symbolic matrix inverse: the expression graph, and so the generated C,
-grows linearly with the number of links for every function but the mass matrix.
+grows linearly with the number of bodies for every function but the mass matrix.
 
 Spatial vectors
 ---------------
-Every quantity is expressed in its body frame B_i (origin on joint i's axis, z along the
-axis) and split into 3-vectors: a motion vector is (w, v) (angular, linear velocity of the
-point at the origin), a force vector (n, f) (moment about the origin, force). A spatial
-inertia is stored as its three 3x3 blocks ``(A, B, C)`` of [[A, B], [B^T, C]], A and C
-symmetric; a rigid body of mass m, first moment h = m c and rotational inertia Ibar about
-the origin is (Ibar, h x, m 1). With E = (Rx(alpha) Rz(theta))^T the rotation from
-B_{i-1} to B_i and p the origin of B_i in B_{i-1}:
+Every quantity is expressed in its body frame B_i (turned so that z is joint i's axis,
+:meth:`BodyTree.aligned`) and split into 3-vectors: a motion vector is (w, v) (angular,
+linear velocity of the point at the origin), a force vector (n, f) (moment about the
+origin, force). A spatial inertia is stored as its three 3x3 blocks ``(A, B, C)`` of
+[[A, B], [B^T, C]], A and C symmetric; a rigid body of mass m, first moment h = m c and
+rotational inertia Ibar about the origin is (Ibar, h x, m 1). With E = (R_c Rz(theta))^T
+the rotation from the parent's frame to B_i (R_c the fixed rotation of the joint) and p
+the origin of B_i in the parent's frame:
 
 .. code:: text
 
@@ -33,25 +35,26 @@ B_{i-1} to B_i and p the origin of B_i in B_{i-1}:
 
 The base accelerates by -g (linear part), which adds gravity to every body.
 
-Held joints
------------
-:func:`hybrid_aba` takes a mask ``moving`` (1 moving, 0 held: qddot_i = 0, torque
-unknown) and stays branch-free in it, so one function serves every mask. A held joint
-lets the articulated inertia through unchanged (the body is rigidly attached to its
-parent); its torque is S^T (I^A_i a_i + p^A_i) once the accelerations are known.
+Held joints and friction
+------------------------
+:func:`hybrid_aba` takes ``moving`` (sign_i = +-1 for a moving joint, 0 for a held one:
+qddot_i = 0, force unknown), uses moving_i^2 as the mask and stays branch-free in it, so
+one function serves every mask. A held joint lets the articulated inertia through
+unchanged (the body is rigidly attached to its parent); its force is
+S^T (I^A_i a_i + p^A_i) once the accelerations are known. Coulomb friction acts as
+-friction_i * moving_i on a moving joint and, on a held joint, as static friction that
+takes up to friction_i of the holding force (docs/DESIGN.md, "Joint friction").
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Sequence
 
 import casadi as ca
 
+from .bodytree import BodyTree, from_serial_arm
 from .errors import ModelError
 from .functions import ModelFunctions
-from .model import SerialArm
-from .serial import link_bodies, snap_float
 
 HELD_PIVOT = 1e300  # pivot reported for a held joint: finite, larger than any real pivot
 
@@ -63,26 +66,29 @@ _ZERO = SX(0)
 
 @dataclass(frozen=True)
 class _Joint:
-    """Joint i of the chain: rotation E = Rz(theta)^T Rx(alpha)^T, offset p, body data."""
+    """Joint i of the tree: rotation E = Rz(theta)^T R_c^T, offset p, body data."""
 
     prismatic: bool
-    rot_c: tuple  # Rx(alpha), 3x3 floats, exact where alpha is a multiple of pi/2
+    parent: int
+    rot_c: tuple  # R_c, 3x3 floats, exact where an entry is 0 or +-1
     cos: SX
     sin: SX
-    offset: Vec  # origin of B_i from the origin of B_{i-1}, in B_{i-1}
+    offset: Vec  # origin of B_i from the origin of the parent's frame, in the parent's frame
     mass: float
     first_moment: Vec  # h = m c in B_i
     inertia: Mat  # Ibar = I_c - m [c]x [c]x, rotational inertia about the origin of B_i
     armature: float
+    damping: float
+    friction: float
 
     def to_child(self, v: Vec) -> Vec:
-        """E v = Rz(theta)^T Rx(alpha)^T v (a B_{i-1} vector in B_i)."""
+        """E v = Rz(theta)^T R_c^T v (a parent-frame vector in B_i)."""
         x, y, z = _matvec(self.rot_c, v, transpose=True)
         c, s = self.cos, self.sin
         return [c * x + s * y, c * y - s * x, z]
 
     def to_parent(self, v: Vec) -> Vec:
-        """E^T v = Rx(alpha) Rz(theta) v (a B_i vector in B_{i-1})."""
+        """E^T v = R_c Rz(theta) v (a B_i vector in the parent's frame)."""
         x, y, z = v
         c, s = self.cos, self.sin
         return _matvec(self.rot_c, [c * x - s * y, s * x + c * y, z])
@@ -119,30 +125,42 @@ class _Joint:
         return rows  # rows[i] = R (row i of R M) = row i of (R M) R^T
 
 
-def _chain(arm: SerialArm, q: Sequence[SX]) -> list[_Joint]:
-    """The body chain of :mod:`dyngen.serial` (same validation and frames) at ``q``."""
+def as_tree(model) -> BodyTree:
+    """A :class:`BodyTree`, or the tree of a :class:`dyngen.model.SerialArm` (validated)."""
+    if isinstance(model, BodyTree):
+        problems = model.problems()
+        if problems:
+            raise ModelError("body tree: " + "; ".join(problems))
+        return model
+    from .serial import link_bodies
+
+    link_bodies(model)  # validates the DH table
+    return from_serial_arm(model)
+
+
+def _chain(tree: BodyTree, q: Sequence[SX]) -> list[_Joint]:
+    """The joints of the z-aligned tree at ``q``."""
     joints = []
-    for body, qi in zip(link_bodies(arm), q):
-        rot_c = tuple(tuple(float(x) for x in row) for row in body.rot_c)
+    for body, qi in zip(tree.aligned().bodies, q):
+        rot_c = tuple(tuple(float(x) for x in row) for row in body.rotation)
+        x = qi + body.offset if body.offset != 0 else qi
         if body.prismatic:
-            cos = SX(snap_float(math.cos(body.theta0)))
-            sin = SX(snap_float(math.sin(body.theta0)))
-            d = qi + body.d0 if body.d0 != 0 else qi
+            cos, sin = SX(1), SX(0)
+            offset = _add([SX(t) for t in body.translation], _matvec(rot_c, [_ZERO, _ZERO, x]))
         else:
-            theta = qi + body.theta0 if body.theta0 != 0 else qi
-            cos, sin = ca.cos(theta), ca.sin(theta)
-            d = SX(float(body.d0))
-        offset = _add([SX(body.a), _ZERO, _ZERO], _matvec(rot_c, [_ZERO, _ZERO, d]))
+            cos, sin = ca.cos(x), ca.sin(x)
+            offset = [SX(t) for t in body.translation]
         m = float(body.mass)
-        c = [float(x) for x in body.com]
-        h = [m * x for x in c]
-        Ic = [[float(x) for x in row] for row in body.inertia]
+        c = [float(v) for v in body.com]
+        h = [m * v for v in c]
+        Ic = [[float(v) for v in row] for row in body.inertia]
         # Ibar = Ic - m [c]x [c]x = Ic + m (|c|^2 1 - c c^T), in floats
-        cc = sum(x * x for x in c)
+        cc = sum(v * v for v in c)
         Ibar = [[SX(Ic[i][j] + m * ((cc if i == j else 0.0) - c[i] * c[j])) for j in range(3)]
                 for i in range(3)]
-        joints.append(_Joint(body.prismatic, rot_c, cos, sin, offset, m, [SX(x) for x in h],
-                             Ibar, float(body.motor_inertia)))
+        joints.append(_Joint(body.prismatic, body.parent, rot_c, cos, sin, offset, m,
+                             [SX(v) for v in h], Ibar, float(body.armature),
+                             float(body.damping), float(body.friction)))
     return joints
 
 
@@ -151,122 +169,167 @@ def _elements(x, n: int, name: str) -> list[SX]:
     if not isinstance(x, SX):
         x = ca.vertcat(*[SX(v) for v in x]) if len(x) else SX(0, 1)
     if x.shape != (n, 1):
-        raise ModelError(f"featherstone: `{name}` must have {n} entries (one per link), "
+        raise ModelError(f"featherstone: `{name}` must have {n} entries (one per joint), "
                          f"got shape {x.shape}")
     return [x[i] for i in range(n)]
 
 
-def _gravity(arm: SerialArm) -> Vec:
-    return [SX(float(g)) for g in arm.gravity]
+def _gravity(tree: BodyTree) -> Vec:
+    return [SX(float(g)) for g in tree.gravity]
+
+
+def _joint_forces(joints: Sequence[_Joint], qd: Sequence[SX], qdd: Sequence[SX] | None,
+                  coulomb: Sequence[SX] | None) -> list[SX]:
+    """armature qdd + damping qd + friction coulomb, per joint (terms with a zero factor
+    left out, so a model without them gets exactly the rigid-body expressions)."""
+    out = []
+    for i, j in enumerate(joints):
+        t = _ZERO
+        if qdd is not None and j.armature != 0:
+            t = t + j.armature * qdd[i]
+        if j.damping != 0:
+            t = t + j.damping * qd[i]
+        if coulomb is not None and j.friction != 0:
+            t = t + j.friction * coulomb[i]
+        out.append(t)
+    return out
 
 
 # --- public algorithms -----------------------------------------------------------------
 
-def rnea(arm: SerialArm, q, qd, qdd, gravity: bool = True) -> SX:
+def rnea(model, q, qd, qdd, gravity: bool = True) -> SX:
     """Inverse dynamics R = M(q) qdd + N(q, qd) by the recursive Newton-Euler algorithm.
 
     Parameters
     ----------
-    arm : SerialArm
-        The DH table, inertial data and gravity.
+    model : BodyTree or SerialArm
+        The bodies, joint terms and gravity.
     q, qd, qdd : casadi.SX (n x 1) or sequence
         Joint positions, velocities and accelerations.
     gravity : bool
-        Include the arm's gravity (True) or not.
+        Include gravity (True) or not.
 
     Returns
     -------
     casadi.SX, n x 1
-        Joint forces, including the armature term ``motor_inertia * qdd``.
+        Joint forces, including ``armature * qdd``, ``damping * qd`` and
+        ``friction * sign(qd)`` (0 at qd = 0).
     """
-    n = len(arm.links)
+    tree = as_tree(model)
+    n = tree.n
     q, qd, qdd = (_elements(x, n, k) for x, k in ((q, "q"), (qd, "qd"), (qdd, "qdd")))
-    joints = _chain(arm, q)
-    g = _gravity(arm) if gravity else [_ZERO] * 3
+    joints = _chain(tree, q)
+    g = _gravity(tree) if gravity else [_ZERO] * 3
     tau = _rnea(joints, qd, qdd, g)
-    return ca.vertcat(*[t + j.armature * a for t, j, a in zip(tau, joints, qdd)])
+    extra = _joint_forces(joints, qd, qdd, [ca.sign(x) for x in qd])
+    return ca.vertcat(*[t + e if j.armature or j.damping or j.friction else t
+                        for t, e, j in zip(tau, extra, joints)])
 
 
-def crba(arm: SerialArm, q) -> SX:
+def crba(model, q) -> SX:
     """The mass matrix M(q) (with armature) by the composite rigid body algorithm, n x n."""
-    n = len(arm.links)
-    joints = _chain(arm, _elements(q, n, "q"))
+    tree = as_tree(model)
+    joints = _chain(tree, _elements(q, tree.n, "q"))
     M = _crba(joints)
     return ca.vertcat(*[ca.horzcat(*row) for row in M])
 
 
-def aba(arm: SerialArm, q, qd, tau) -> SX:
-    """Forward dynamics qdd = M^-1 (tau - N) by the articulated body algorithm, n x 1."""
-    n = len(arm.links)
+def aba(model, q, qd, tau) -> SX:
+    """Forward dynamics qdd = M^-1 (tau - N) by the articulated body algorithm, n x 1.
+
+    Coulomb friction enters as friction * sign(qd) (0 at qd = 0), as in :func:`rnea`.
+    """
+    tree = as_tree(model)
+    n = tree.n
     q, qd, tau = (_elements(x, n, k) for x, k in ((q, "q"), (qd, "qd"), (tau, "tau")))
-    joints = _chain(arm, q)
-    qdd, _, _ = _aba(joints, qd, tau, _gravity(arm), moving=None)
+    joints = _chain(tree, q)
+    extra = _joint_forces(joints, qd, None, [ca.sign(x) for x in qd])
+    tau = [t - e if j.damping or j.friction else t for t, e, j in zip(tau, extra, joints)]
+    qdd, _, _ = _aba(joints, qd, tau, _gravity(tree), moving=None)
     return ca.vertcat(*qdd)
 
 
-def hybrid_aba(arm: SerialArm, q, qd, tau, moving) -> tuple[SX, SX, SX]:
+def hybrid_aba(model, q, qd, tau, moving) -> tuple[SX, SX, SX]:
     """Held-joint dynamics by the articulated body algorithm, branch-free in the mask.
 
     Parameters
     ----------
     moving : casadi.SX (n x 1) or sequence
-        sign_i (+1.0 or -1.0; 1.0 also works) for a moving joint (its force ``tau_i``
-        is given), 0.0 for a held one (qdd_i = 0, its force unknown); the mask is moving**2.
+        sign_i (+1.0 or -1.0, the direction of motion) for a moving joint (its force
+        ``tau_i`` is given; Coulomb friction acts as -friction_i * sign_i), 0.0 for a held
+        one (qdd_i = 0, its force unknown).
 
     Returns
     -------
     qdd : casadi.SX, n x 1
         Accelerations; exactly 0 on held joints.
     tau_full : casadi.SX, n x 1
-        ``tau`` on moving joints, the holding force on held joints.
+        ``tau`` on moving joints; on held joints the force the actuator must supply: the
+        holding force h_i less the static friction, h_i - clip(h_i, -friction_i, friction_i).
     pivot : casadi.SX, 1 x 1
         The smallest articulated pivot D_i over moving joints (the pivots of an LDL^T
         factorization of the moving joints' mass matrix taken from the tip);
         :data:`HELD_PIVOT` when every joint is held. ``<= 0`` means singular.
     """
-    n = len(arm.links)
+    tree = as_tree(model)
+    n = tree.n
     q, qd, tau, moving = (_elements(x, n, k) for x, k in
                           ((q, "q"), (qd, "qd"), (tau, "tau"), (moving, "moving")))
-    moving = [m * m for m in moving]  # moving[i] is sign_i (or 0): the mask is its square
-    joints = _chain(arm, q)
-    qdd, tau_full, pivot = _aba(joints, qd, tau, _gravity(arm), moving=moving)
+    joints = _chain(tree, q)
+    mask = [m * m for m in moving]
+    extra = _joint_forces(joints, qd, None, moving)
+    tau_eff = [t - e if j.damping or j.friction else t for t, e, j in zip(tau, extra, joints)]
+    qdd, hold, pivot = _aba(joints, qd, tau_eff, _gravity(tree), moving=mask)
+    tau_full = []
+    for j, t, h, m, qdi in zip(joints, tau, hold, mask, qd):
+        if j.damping != 0:
+            h = h + j.damping * qdi
+        if j.friction != 0:
+            h = h - ca.fmin(ca.fmax(h, -j.friction), j.friction)
+        tau_full.append(m * t + (1 - m) * h)
     return ca.vertcat(*qdd), ca.vertcat(*tau_full), pivot
 
 
-def energy(arm: SerialArm, q, qd) -> tuple[SX, SX]:
+def energy(model, q, qd) -> tuple[SX, SX]:
     """(T, V): T = 1/2 qd^T M qd (armature included), V = -sum_i m_i g . p_com_i."""
-    n = len(arm.links)
-    q, qd = _elements(q, n, "q"), _elements(qd, n, "qd")
-    joints = _chain(arm, q)
-    return _kinetic(joints, qd), _potential(joints, _gravity(arm))
+    tree = as_tree(model)
+    q, qd = _elements(q, tree.n, "q"), _elements(qd, tree.n, "qd")
+    joints = _chain(tree, q)
+    return _kinetic(joints, qd), _potential(joints, _gravity(tree))
 
 
-def serial_arm_functions(name: str, arm: SerialArm) -> ModelFunctions:
-    """The model functions of :func:`dyngen.functions.build_functions` for a serial arm.
+def tree_functions(name: str, model) -> ModelFunctions:
+    """The model functions of :func:`dyngen.functions.build_functions` for a body tree.
 
     Same names (``<name>_mass_matrix``, ``_bias``, ``_forward_dynamics``,
     ``_inverse_dynamics``, ``_held_dynamics``, ``_energy``), inputs and outputs, built from
     the recursive algorithms of this module instead of a sympy M and N.
     """
-    n = len(arm.links)
+    tree = as_tree(model)
+    n = tree.n
     q, qdot = SX.sym("q", n), SX.sym("qdot", n)
     R, qddot, moving = SX.sym("R", n), SX.sym("qddot", n), SX.sym("moving", n)
     opts = {"cse": True}
     zeros = SX.zeros(n, 1)
-    mass_matrix = ca.Function(f"{name}_mass_matrix", [q], [crba(arm, q)], ["q"], ["M"], opts)
-    bias = ca.Function(f"{name}_bias", [q, qdot], [rnea(arm, q, qdot, zeros)],
+    mass_matrix = ca.Function(f"{name}_mass_matrix", [q], [crba(tree, q)], ["q"], ["M"], opts)
+    bias = ca.Function(f"{name}_bias", [q, qdot], [rnea(tree, q, qdot, zeros)],
                        ["q", "qdot"], ["N"], opts)
-    forward = ca.Function(f"{name}_forward_dynamics", [q, qdot, R], [aba(arm, q, qdot, R)],
+    forward = ca.Function(f"{name}_forward_dynamics", [q, qdot, R], [aba(tree, q, qdot, R)],
                           ["q", "qdot", "R"], ["qddot"], opts)
     inverse = ca.Function(f"{name}_inverse_dynamics", [q, qdot, qddot],
-                          [rnea(arm, q, qdot, qddot)], ["q", "qdot", "qddot"], ["R"], opts)
+                          [rnea(tree, q, qdot, qddot)], ["q", "qdot", "qddot"], ["R"], opts)
     held = ca.Function(f"{name}_held_dynamics", [q, qdot, R, moving],
-                       list(hybrid_aba(arm, q, qdot, R, moving)),
+                       list(hybrid_aba(tree, q, qdot, R, moving)),
                        ["q", "qdot", "R", "moving"], ["qddot", "R_full", "pivot"], opts)
-    kinetic, potential = energy(arm, q, qdot)
+    kinetic, potential = energy(tree, q, qdot)
     energy_f = ca.Function(f"{name}_energy", [q, qdot], [kinetic, potential],
                            ["q", "qdot"], ["kinetic", "potential"], opts)
     return ModelFunctions(mass_matrix, bias, forward, inverse, held, energy_f, form="articulated-body")
+
+
+def serial_arm_functions(name: str, arm) -> ModelFunctions:
+    """:func:`tree_functions` of a DH table (kept for callers of the DH-only interface)."""
+    return tree_functions(name, arm)
 
 
 # --- the recursions --------------------------------------------------------------------
@@ -292,13 +355,12 @@ def _rigid_times(joint: _Joint, w: Vec, v: Vec) -> tuple[Vec, Vec]:
 
 def _velocities(joints: Sequence[_Joint], qd: Sequence[SX]) -> list[tuple[Vec, Vec]]:
     """Body velocities (w_i, v_i) in body coordinates."""
-    w, v = [_ZERO] * 3, [_ZERO] * 3
+    base = ([_ZERO] * 3, [_ZERO] * 3)
     out = []
     for joint, qdi in zip(joints, qd):
-        w, v = joint.motion_to_child(w, v)
+        w, v = joint.motion_to_child(*(out[joint.parent] if joint.parent >= 0 else base))
         sw, sv = _joint_motion(joint, qdi)
-        w, v = _add(w, sw), _add(v, sv)
-        out.append((w, v))
+        out.append((_add(w, sw), _add(v, sv)))
     return out
 
 
@@ -311,14 +373,15 @@ def _velocity_product(joint: _Joint, w: Vec, v: Vec, qdi: SX) -> tuple[Vec, Vec]
 
 
 def _rnea(joints: Sequence[_Joint], qd: Sequence[SX], qdd: Sequence[SX], g: Vec) -> list[SX]:
-    """R = M qdd + N without the armature term."""
-    dw, dv = [_ZERO] * 3, [-x for x in g]
-    forces = []
+    """R = M qdd + N of the rigid bodies (no armature, damping or friction)."""
+    base = ([_ZERO] * 3, [-x for x in g])
+    forces, accelerations = [], []
     for joint, (w, v), qdi, qddi in zip(joints, _velocities(joints, qd), qd, qdd):
-        dw, dv = joint.motion_to_child(dw, dv)
+        dw, dv = joint.motion_to_child(*(accelerations[joint.parent] if joint.parent >= 0 else base))
         cw, cv = _velocity_product(joint, w, v, qdi)
         sw, sv = _joint_motion(joint, qddi)
         dw, dv = _add(dw, cw, sw), _add(dv, cv, sv)
+        accelerations.append((dw, dv))
         n_a, f_a = _rigid_times(joint, dw, dv)
         n_v, f_v = _rigid_times(joint, w, v)
         # f = I a + v x* (I v), with (w, v) x* (n, f) = (w x n + v x f, w x f)
@@ -327,9 +390,10 @@ def _rnea(joints: Sequence[_Joint], qd: Sequence[SX], qdd: Sequence[SX], g: Vec)
     for i in reversed(range(len(joints))):
         n_i, f_i = forces[i]
         tau[i] = _project(joints[i], n_i, f_i)
-        if i > 0:
+        p = joints[i].parent
+        if p >= 0:
             n_p, f_p = joints[i].force_to_parent(n_i, f_i)
-            forces[i - 1] = [_add(forces[i - 1][0], n_p), _add(forces[i - 1][1], f_p)]
+            forces[p] = [_add(forces[p][0], n_p), _add(forces[p][1], f_p)]
     return tau
 
 
@@ -337,11 +401,14 @@ def _crba(joints: Sequence[_Joint]) -> list[list[SX]]:
     """M (with armature) from composite rigid inertias (m, h, Ibar), n x n as rows."""
     n = len(joints)
     comp = [(j.mass, list(j.first_moment), [list(r) for r in j.inertia]) for j in joints]
-    for i in reversed(range(1, n)):
+    for i in reversed(range(n)):
+        p = joints[i].parent
+        if p < 0:
+            continue
         m, h, I = comp[i]
-        m_p, h_p, I_p = comp[i - 1]
+        m_p, h_p, I_p = comp[p]
         h_new, I_new = _rigid_to_parent(joints[i], m, h, I)
-        comp[i - 1] = (m_p + m, _add(h_p, h_new),
+        comp[p] = (m_p + m, _add(h_p, h_new),
                        [[I_p[r][c] + I_new[r][c] for c in range(3)] for r in range(3)])
     M = [[_ZERO] * n for _ in range(n)]
     for i in range(n):
@@ -350,9 +417,11 @@ def _crba(joints: Sequence[_Joint]) -> list[list[SX]]:
         # F = I^c S: (Ibar w + h x v, m v - h x w)
         nF, fF = _add(_matvec(I, sw), _cross(h, sv)), _sub(_scale(m, sv), _cross(h, sw))
         M[i][i] = _project(joints[i], nF, fF) + joints[i].armature
-        for j in reversed(range(i)):
-            nF, fF = joints[j + 1].force_to_parent(nF, fF)
-            M[i][j] = M[j][i] = _project(joints[j], nF, fF)
+        k = i
+        while joints[k].parent >= 0:
+            nF, fF = joints[k].force_to_parent(nF, fF)
+            k = joints[k].parent
+            M[i][k] = M[k][i] = _project(joints[k], nF, fF)
     return M
 
 
@@ -382,7 +451,9 @@ def _aba(joints: Sequence[_Joint], qd: Sequence[SX], tau: Sequence[SX], g: Vec,
          moving: Sequence[SX] | None):
     """Articulated body algorithm; with ``moving``, the held-joint (hybrid) variant.
 
-    Returns (qdd, tau_full, pivot); the last two are None without ``moving``.
+    ``moving`` is the 0/1 mask here. Returns (qdd, hold, pivot): ``hold`` the force S^T
+    (I^A a + p^A) of every joint with qdd_i = 0 for held joints (meaningful on held joints
+    only); the last two are None without ``moving``.
     """
     n = len(joints)
     vel = _velocities(joints, qd)
@@ -408,7 +479,8 @@ def _aba(joints: Sequence[_Joint], qd: Sequence[SX], tau: Sequence[SX], g: Vec,
             k[i] = 1 / D[i]
         else:
             k[i] = moving[i] / (D[i] + (1 - moving[i]))  # m_i / D_i, and 0 for a held joint
-        if i == 0:
+        p = joint.parent
+        if p < 0:
             continue
         # I^a = I^A - k U U^T;  p^a = p^A + I^a c + k u U
         Kw, Kv = _scale(k[i], Uw), _scale(k[i], Uv)
@@ -422,32 +494,32 @@ def _aba(joints: Sequence[_Joint], qd: Sequence[SX], tau: Sequence[SX], g: Vec,
         pw = _add(pA[i][0], _matvec(Aa, cw), _matvec(Ba, cv), _scale(ku, Uw))
         pv = _add(pA[i][1], _matvec(Ba, cw, transpose=True), _matvec(Ca, cv), _scale(ku, Uv))
         A_p, B_p, C_p = joint.inertia_to_parent(Aa, Ba, Ca)
-        A0, B0, C0 = IA[i - 1]
-        IA[i - 1] = (_madd(A0, A_p), _madd(B0, B_p), _madd(C0, C_p))
+        A0, B0, C0 = IA[p]
+        IA[p] = (_madd(A0, A_p), _madd(B0, B_p), _madd(C0, C_p))
         n_p, f_p = joint.force_to_parent(pw, pv)
-        pA[i - 1] = (_add(pA[i - 1][0], n_p), _add(pA[i - 1][1], f_p))
-    aw, av = [_ZERO] * 3, [-x for x in g]
-    qdd, tau_full = [], []
+        pA[p] = (_add(pA[p][0], n_p), _add(pA[p][1], f_p))
+    base = ([_ZERO] * 3, [-x for x in g])
+    qdd, hold, accelerations = [], [], []
     for i, joint in enumerate(joints):
-        aw, av = joint.motion_to_child(aw, av)
+        aw, av = joint.motion_to_child(*(accelerations[joint.parent] if joint.parent >= 0 else base))
         aw, av = _add(aw, bias_acc[i][0]), _add(av, bias_acc[i][1])
         Uw, Uv = U[i]
         Ua = _dot(Uw, aw) + _dot(Uv, av)  # U^T a'
         qddi = k[i] * (u[i] - Ua)
         sw, sv = _joint_motion(joint, qddi)
         aw, av = _add(aw, sw), _add(av, sv)
+        accelerations.append((aw, av))
         qdd.append(qddi)
         if moving is not None:
             # held: qdd_i = 0, so a_i = a' and S^T (I^A a_i + p^A) = U^T a' + S^T p^A
-            hold = Ua + _project(joint, *pA[i])
-            tau_full.append(moving[i] * tau[i] + (1 - moving[i]) * hold)
+            hold.append(Ua + _project(joint, *pA[i]))
     if moving is None:
         return qdd, None, None
     pivot = None
     for m_i, D_i in zip(moving, D):
         candidate = m_i * D_i + (1 - m_i) * HELD_PIVOT
         pivot = candidate if pivot is None else ca.fmin(pivot, candidate)
-    return qdd, tau_full, pivot
+    return qdd, hold, pivot
 
 
 def _kinetic(joints: Sequence[_Joint], qd: Sequence[SX]) -> SX:
@@ -464,10 +536,13 @@ def _potential(joints: Sequence[_Joint], g: Vec) -> SX:
 
     g . p_com_i = sum_{k <= i} g_{k-1} . offset_k + g_i . c_i; m_i c_i = h_i.
     """
-    height, total = _ZERO, _ZERO
+    total = _ZERO
+    frames = []  # (height of the origin g . p, g in the body frame) per body
     for joint in joints:
-        height = height + _dot(g, joint.offset)
-        g = joint.to_child(g)
+        height_p, g_p = frames[joint.parent] if joint.parent >= 0 else (_ZERO, g)
+        height = height_p + _dot(g_p, joint.offset)
+        g = joint.to_child(g_p)
+        frames.append((height, g))
         if joint.mass != 0:
             total = total - (joint.mass * height + _dot(g, joint.first_moment))
     return total
@@ -499,9 +574,23 @@ def _cross(a: Vec, b: Vec) -> Vec:
 
 
 def _matvec(m, v: Vec, transpose: bool = False) -> Vec:
-    if transpose:
-        return [m[0][i] * v[0] + m[1][i] * v[1] + m[2][i] * v[2] for i in range(3)]
-    return [m[i][0] * v[0] + m[i][1] * v[1] + m[i][2] * v[2] for i in range(3)]
+    """m v (or m^T v); float entries 0 and +-1 of m cost no CasADi operation (CasADi would
+    simplify them to the same expression, after a call each)."""
+    rows = [[m[k][i] for k in range(3)] for i in range(3)] if transpose else m
+    return [_row_dot(row, v) for row in rows]
+
+
+def _row_dot(row, v: Vec):
+    total = None
+    for c, x in zip(row, v):
+        if isinstance(c, (int, float)):
+            if c == 0:
+                continue
+            term = x if c == 1 else (-x if c == -1 else c * x)
+        else:
+            term = c * x
+        total = term if total is None else total + term
+    return _ZERO if total is None else total
 
 
 def _transpose(m: Mat) -> Mat:

@@ -8,10 +8,13 @@ Conventions: coordinates are named strings (``q1``); their velocities are the sy
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import TYPE_CHECKING, Mapping
 
 import numpy as np
 import sympy as sp
+
+if TYPE_CHECKING:
+    from .bodytree import BodyTree
 
 
 @dataclass(frozen=True)
@@ -75,8 +78,8 @@ class SerialArm:
 
 @dataclass(frozen=True)
 class ManipulatorModel:
-    """A manipulator: exactly one of (``kinetic``), (``mass_matrix``, ``bias``) or
-    (``serial_arm``) describes the dynamics.
+    """A manipulator: exactly one of (``kinetic``), (``mass_matrix``, ``bias``),
+    (``serial_arm``) or (``body_tree``, e.g. from a URDF) describes the dynamics.
 
     ``kinetic``/``potential`` are sympy expressions in the coordinate symbols, velocity
     symbols ``<q>_dot`` and parameter symbols; ``generalized_forces`` are non-conservative
@@ -95,6 +98,7 @@ class ManipulatorModel:
     mass_matrix: sp.Matrix | None = None
     bias: tuple[sp.Expr, ...] | None = None
     serial_arm: SerialArm | None = None
+    body_tree: "BodyTree | None" = None
     limits: PositionLimits | None = None
     joint_types: tuple[str, ...] | None = None
     description: str = ""
@@ -107,6 +111,19 @@ class ManipulatorModel:
             return self.joint_types
         if self.serial_arm is not None:
             return tuple(link.joint for link in self.serial_arm.links)
+        if self.body_tree is not None:
+            return tuple(b.joint for b in self.body_tree.bodies)
+        return None
+
+    @property
+    def tree(self) -> "BodyTree | None":
+        """The body tree of a DH table or URDF model (:mod:`dyngen.bodytree`); None otherwise."""
+        if self.body_tree is not None:
+            return self.body_tree
+        if self.serial_arm is not None:
+            from .bodytree import from_serial_arm
+
+            return from_serial_arm(self.serial_arm)
         return None
 
     @property
@@ -156,6 +173,18 @@ def _as_floats(value: object, field_name: str, n: int | None, problems: list[str
     return values
 
 
+def _limit_floats(value: object, field_name: str, n: int, problems: list[str]) -> tuple[float, ...]:
+    """Position limits: numbers, ``inf``/``-inf`` (TOML literals or strings) for an unbounded side."""
+    if isinstance(value, (list, tuple)):
+        value = [float(v) if isinstance(v, str) and v.strip() in ("inf", "+inf", "-inf") else v for v in value]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) and not np.isnan(v) for v in value):
+            if len(value) != n:
+                problems.append(f"{field_name}: expected {n} values (one per coordinate), got {len(value)}")
+            return tuple(float(v) for v in value)
+    problems.append(f"{field_name}: expected a list of numbers or inf/-inf, got {value!r}")
+    return ()
+
+
 def validate_model(model: ManipulatorModel) -> None:
     """Check the model's consistency; raise one :class:`ModelError` listing every problem."""
     from .errors import ModelError
@@ -196,10 +225,12 @@ def validate_model(model: ManipulatorModel) -> None:
                 for key, q in (("start", t.start), ("target", t.target)):
                     if i < len(q) and not lo <= q[i] <= up:
                         problems.append(f"[task].{key}: {model.coordinates[i]} = {q[i]} is outside [limits] [{lo}, {up}]")
-    forms = sum(x is not None for x in (model.kinetic, model.mass_matrix, model.serial_arm))
+    forms = sum(x is not None for x in (model.kinetic, model.mass_matrix, model.serial_arm, model.body_tree))
     if forms != 1:
-        problems.append("exactly one of [energy], [equations] or [serial_arm] must describe the dynamics"
+        problems.append("exactly one of [energy], [equations], [serial_arm] or [urdf] must describe the dynamics"
                         f" (found {forms})")
+    if model.body_tree is not None and model.body_tree.n != n:
+        problems.append(f"body tree: expected {n} bodies (one per coordinate), got {model.body_tree.n}")
     if model.mass_matrix is not None:
         if model.mass_matrix.shape != (n, n):
             problems.append(f"[equations].mass_matrix: expected {n}x{n}, got {model.mass_matrix.shape[0]}x{model.mass_matrix.shape[1]}")
@@ -245,12 +276,12 @@ def _expressions(model: ManipulatorModel):
 def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameters: Mapping[str, float] | None = None,
                upper, lower, start, target, tolerance=None, kinetic=None, potential=None,
                generalized_forces=None, mass_matrix=None, bias=None, serial_arm: SerialArm | None = None,
-               limits: tuple[list[float], list[float]] | None = None, joint_types=None,
+               body_tree=None, limits: tuple[list[float], list[float]] | None = None, joint_types=None,
                description: str = "", source: str = "<python>") -> ManipulatorModel:
     """Build and validate a model from Python values (sympy expressions or strings).
 
     String expressions are parsed with :func:`dyngen.expressions.parse_expression`.
-    ``limits`` is ``(lower, upper)``; ``joint_types`` is ``revolute``/``prismatic`` per
+    ``limits`` is ``(lower, upper)`` (``inf`` for an unbounded side); ``joint_types`` is ``revolute``/``prismatic`` per
     coordinate (units rad or m, N m or N in reports). Raises :class:`dyngen.errors.ModelError`.
     """
     from .errors import ModelError
@@ -291,7 +322,7 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
         bounds=ActuatorBounds(upper=tuple(map(float, upper)), lower=tuple(map(float, lower))),
         task=Task(start=tuple(map(float, start)), target=tuple(map(float, target)), tolerance=tuple(map(float, tol))),
         kinetic=kinetic_e, potential=potential_e, generalized_forces=q_forces, mass_matrix=mm, bias=bias_e,
-        serial_arm=serial_arm,
+        serial_arm=serial_arm, body_tree=body_tree,
         limits=None if limits is None else PositionLimits(lower=tuple(map(float, limits[0])), upper=tuple(map(float, limits[1]))),
         joint_types=None if joint_types is None else tuple(joint_types),
         description=description, source=source)
@@ -300,7 +331,8 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
 
 
 def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
-    """Read a model TOML file (format in docs/DESIGN.md section 3) and validate it.
+    """Read a model TOML file (format in docs/DESIGN.md section 3) or a URDF file (``.urdf``,
+    :func:`dyngen.urdf.urdf_model`) and validate it.
 
     Raises :class:`dyngen.errors.ModelError` with a one-line message naming file, field and
     problem.
@@ -312,6 +344,10 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
 
     path = Path(path)
     src = str(path)
+    if path.suffix.lower() == ".urdf":
+        from .urdf import urdf_model
+
+        return urdf_model(path)
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
@@ -338,7 +374,11 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
             return None
         return sec[key]
 
-    known = {"model", "parameters", "energy", "equations", "serial_arm", "actuators", "task", "limits"}
+    if "urdf" in data:
+        from .urdf import model_from_toml
+
+        return model_from_toml(data, path)
+    known = {"model", "parameters", "energy", "equations", "serial_arm", "actuators", "task", "limits", "urdf"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ModelError(f"{src}: unknown section(s) {['[' + u + ']' for u in unknown]} (known: {sorted(known)})")
@@ -371,8 +411,8 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
     limits = None
     if "limits" in data:
         lim = section("limits")
-        limits = (_as_floats(get(lim, "limits", "lower"), "[limits].lower", n, problems),
-                  _as_floats(get(lim, "limits", "upper"), "[limits].upper", n, problems))
+        limits = (_limit_floats(get(lim, "limits", "lower"), "[limits].lower", n, problems),
+                  _limit_floats(get(lim, "limits", "upper"), "[limits].upper", n, problems))
     if problems:
         raise ModelError(f"{src}: " + "; ".join(problems))
     forms = [k for k in ("energy", "equations", "serial_arm") if k in data]

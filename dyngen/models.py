@@ -131,11 +131,11 @@ def get_model(name: str) -> ManipulatorModel:
 
 
 def resolve_model(spec: str) -> ManipulatorModel:
-    """A model from a CLI argument: a built-in name or a path to a TOML file."""
+    """A model from a CLI argument: a built-in name or a path to a TOML or URDF file."""
     from pathlib import Path
 
     from .model import load_model
 
-    if spec.endswith(".toml") or "/" in spec or Path(spec).is_file():
+    if spec.endswith((".toml", ".urdf")) or "/" in spec or Path(spec).is_file():
         return load_model(spec)
     return get_model(spec)

@@ -51,9 +51,9 @@ import numpy as np
 import sympy as sp
 
 from .errors import ModelError
+from .bodytree import SNAP_TOL, BodyTree, from_serial_arm, snap_float  # noqa: F401
 from .model import SerialArm, SerialLink
 
-SNAP_TOL = 1e-12  # cos/sin of DH angles within this of 0 or +-1 become exact integers
 JOINT_KINDS = ("revolute", "prismatic")
 CONVENTIONS = ("standard", "modified")
 
@@ -86,17 +86,20 @@ class SerialEquations:
 
 @dataclass(frozen=True)
 class LinkBody:
-    """One body of the internal chain: B_i = B_{i-1} Rx(alpha) Tx(a) Rz(theta) Tz(d)."""
+    """One body of the tree in sympy numbers: B_i = B_parent Trans(p) Rot(R_c) J(q_i + offset)
+    with the joint axis z (the frames of :meth:`dyngen.bodytree.BodyTree.aligned`)."""
 
     prismatic: bool
-    rot_c: np.ndarray  # Rx(alpha), exact where alpha is a multiple of pi/2
-    a: float
-    theta0: float
-    d0: float
+    parent: int
+    rot_c: np.ndarray  # R_c, object array, exact ints where an entry is 0 or +-1
+    translation: Vec
+    offset: float
     mass: sp.Expr
     com: Vec  # centre of mass in B_i
     inertia: list  # 3x3 inertia about the com, in B_i
-    motor_inertia: sp.Expr
+    motor_inertia: sp.Expr  # armature
+    damping: sp.Expr
+    friction: sp.Expr
 
 
 @dataclass(frozen=True)
@@ -106,16 +109,16 @@ class _Joint:
     body: LinkBody
     cos: sp.Expr
     sin: sp.Expr
-    offset: Vec  # origin of B_i from origin of B_{i-1}, in B_{i-1}
+    offset: Vec  # origin of B_i from the origin of the parent's frame, in the parent's frame
 
     def to_child(self, v: Vec) -> Vec:
-        """Express a B_{i-1} vector in B_i: Rz(theta)^T Rx(alpha)^T v."""
+        """Express a parent-frame vector in B_i: Rz(theta)^T R_c^T v."""
         x, y, z = _matvec(self.body.rot_c.T, v)
         c, s = self.cos, self.sin
         return [_mul(c, x) + _mul(s, y), _mul(c, y) - _mul(s, x), z]
 
     def to_parent(self, v: Vec) -> Vec:
-        """Express a B_i vector in B_{i-1}: Rx(alpha) Rz(theta) v."""
+        """Express a B_i vector in the parent's frame: R_c Rz(theta) v."""
         x, y, z = v
         c, s = self.cos, self.sin
         return _matvec(self.body.rot_c, [_mul(c, x) - _mul(s, y), _mul(s, x) + _mul(c, y), z])
@@ -123,7 +126,7 @@ class _Joint:
 
 def serial_arm_equations(arm: SerialArm, q: Sequence[sp.Symbol],
                          u: Sequence[sp.Symbol]) -> SerialEquations:
-    """Derive M(q), N(q, qdot), T and V of ``arm`` by recursive Newton-Euler.
+    """Derive M(q), N(q, qdot), T and V of a DH table by recursive Newton-Euler.
 
     Parameters
     ----------
@@ -145,19 +148,35 @@ def serial_arm_equations(arm: SerialArm, q: Sequence[sp.Symbol],
         If the arm is malformed (see :func:`link_bodies`) or ``q``/``u`` do not have one
         entry per link.
     """
-    bodies = link_bodies(arm)
+    link_bodies(arm)
+    return tree_equations(from_serial_arm(arm), q, u)
+
+
+def tree_equations(tree: BodyTree, q: Sequence[sp.Symbol], u: Sequence[sp.Symbol]) -> SerialEquations:
+    """M(q), N(q, qdot), T and V of a body tree by recursive Newton-Euler (module docstring).
+
+    N includes the joint terms damping_i * qdot_i + friction_i * sign(qdot_i); M the
+    armature on its diagonal.
+    """
+    bodies = tree_bodies(tree)
     _check_symbols(bodies, q, u)
     joints = _joints(bodies, q)
     n = len(joints)
     zeros = [_ZERO] * n
-    bias = _rnea(joints, list(u), zeros, _gravity(arm))
+    gravity = [_num(x) for x in tree.gravity]
+    bias = _rnea(joints, list(u), zeros, gravity)
+    for i, (body, ui) in enumerate(zip(bodies, u)):
+        if body.damping != 0:
+            bias[i] = bias[i] + body.damping * ui
+        if body.friction != 0:
+            bias[i] = bias[i] + body.friction * sp.sign(ui)
     columns = [_rnea(joints, zeros, _unit(n, j), [_ZERO] * 3) for j in range(n)]
     M = sp.zeros(n, n)
     for j in range(n):
         M[j, j] = columns[j][j] + bodies[j].motor_inertia
         for i in range(j + 1, n):
             M[i, j] = M[j, i] = columns[j][i]
-    return SerialEquations(M, sp.Matrix(bias), _kinetic(M, u), _potential(joints, _gravity(arm)))
+    return SerialEquations(M, sp.Matrix(bias), _kinetic(M, u), _potential(joints, gravity))
 
 
 def serial_arm_equations_lagrange(arm: SerialArm, q: Sequence[sp.Symbol],
@@ -175,7 +194,8 @@ def serial_arm_equations_lagrange(arm: SerialArm, q: Sequence[sp.Symbol],
 
     The cost grows quickly with the number of links: use it to check small arms.
     """
-    bodies = link_bodies(arm)
+    link_bodies(arm)
+    bodies = tree_bodies(from_serial_arm(arm))
     _check_symbols(bodies, q, u)
     joints = _joints(bodies, q)
     g = [_num(x) for x in arm.gravity]
@@ -230,22 +250,20 @@ def link_bodies(arm: SerialArm) -> list[LinkBody]:
         problems.extend(f"links[{i}]: {p}" for p in _link_problems(link))
     if problems:
         raise ModelError("serial arm: " + "; ".join(problems))
-    modified = arm.convention == "modified"
-    bodies = []
-    for i, link in enumerate(arm.links):
-        placing = link if modified else (arm.links[i - 1] if i > 0 else None)
-        a, alpha = (placing.a, placing.alpha) if placing is not None else (0.0, 0.0)
-        com, inertia = np.asarray(link.com, dtype=float), np.asarray(link.inertia, dtype=float)
-        if not modified:  # link frame i = B_i Tx(a_i) Rx(alpha_i)
-            rot = _rot_x(link.alpha)
-            com = np.array([link.a, 0.0, 0.0]) + rot @ com
-            inertia = rot @ inertia @ rot.T
-        bodies.append(LinkBody(
-            prismatic=link.joint == "prismatic", rot_c=_rot_x(alpha), a=float(a),
-            theta0=float(link.theta), d0=float(link.d), mass=_num(link.mass),
-            com=[_num(c) for c in com], inertia=[[_num(x) for x in row] for row in inertia],
-            motor_inertia=_num(link.motor_inertia)))
-    return bodies
+    return tree_bodies(from_serial_arm(arm))
+
+
+def tree_bodies(tree: BodyTree) -> list[LinkBody]:
+    """The z-aligned bodies of ``tree`` in sympy numbers (raises ModelError if malformed)."""
+    problems = tree.problems()
+    if problems:
+        raise ModelError("body tree: " + "; ".join(problems))
+    return [LinkBody(
+        prismatic=b.prismatic, parent=b.parent, rot_c=np.array(b.rotation, dtype=object),
+        translation=[_num(x) for x in b.translation], offset=float(b.offset), mass=_num(b.mass),
+        com=[_num(c) for c in b.com], inertia=[[_num(x) for x in row] for row in b.inertia],
+        motor_inertia=_num(b.armature), damping=_num(b.damping), friction=_num(b.friction))
+        for b in tree.aligned().bodies]
 
 
 def _link_problems(link: SerialLink) -> list[str]:
@@ -284,19 +302,15 @@ def _check_symbols(bodies: Sequence[LinkBody], q: Sequence[sp.Symbol], u: Sequen
 def _joints(bodies: Sequence[LinkBody], q: Sequence[sp.Symbol]) -> list[_Joint]:
     joints = []
     for body, qi in zip(bodies, q):
-        theta = body.theta0 if body.prismatic else _add_offset(qi, body.theta0)
-        d = _add_offset(qi, body.d0) if body.prismatic else _num(body.d0)
+        x = _add_offset(qi, body.offset)
         if body.prismatic:
-            cos, sin = _snap(math.cos(theta)), _snap(math.sin(theta))
+            cos, sin = sp.Integer(1), _ZERO
+            offset = _add(body.translation, _matvec(body.rot_c, [_ZERO, _ZERO, x]))
         else:
-            cos, sin = sp.cos(theta), sp.sin(theta)
-        offset = _add([_num(body.a), _ZERO, _ZERO], _matvec(body.rot_c, [_ZERO, _ZERO, d]))
+            cos, sin = sp.cos(x), sp.sin(x)
+            offset = list(body.translation)
         joints.append(_Joint(body, cos, sin, offset))
     return joints
-
-
-def _gravity(arm: SerialArm) -> Vec:
-    return [_num(x) for x in arm.gravity]
 
 
 def _unit(n: int, j: int) -> list[sp.Expr]:
@@ -307,15 +321,16 @@ def _unit(n: int, j: int) -> list[sp.Expr]:
 
 def _rnea(joints: Sequence[_Joint], qd: Sequence[sp.Expr], qdd: Sequence[sp.Expr],
           gravity: Vec) -> list[sp.Expr]:
-    """Joint forces R = M qdd + N(q, qd) (without motor inertia) for gravity ``gravity``.
+    """Joint forces R = M qdd + N(q, qd) of the rigid bodies for gravity ``gravity``.
 
     Outward pass: angular velocity w, angular acceleration wd and linear acceleration a of
     each body origin, all in body coordinates; the base accelerates by -g. Inward pass:
-    force f and moment n (about the body origin) exerted on body i by body i-1.
+    force f and moment n (about the body origin) exerted on body i by its parent.
     """
-    w, wd, acc = [_ZERO] * 3, [_ZERO] * 3, [-g for g in gravity]
-    forces, moments = [], []
+    base = ([_ZERO] * 3, [_ZERO] * 3, [-g for g in gravity])
+    states, forces, moments = [], [], []
     for joint, qdi, qddi in zip(joints, qd, qdd):
+        w, wd, acc = states[joint.body.parent] if joint.body.parent >= 0 else base
         p = joint.offset
         acc = joint.to_child(_add(acc, _cross(wd, p), _cross(w, _cross(w, p))))
         w_in, wd_in = joint.to_child(w), joint.to_child(wd)
@@ -325,20 +340,21 @@ def _rnea(joints: Sequence[_Joint], qd: Sequence[sp.Expr], qdd: Sequence[sp.Expr
         else:
             w = _add(w_in, _scale(qdi, _Z_AXIS))
             wd = _add(wd_in, _scale(qddi, _Z_AXIS), _scale(qdi, _cross(w_in, _Z_AXIS)))
+        states.append((w, wd, acc))
         body = joint.body
         acc_com = _add(acc, _cross(wd, body.com), _cross(w, _cross(w, body.com)))
         forces.append(_scale(body.mass, acc_com))
-        moments.append(_add(_matvec(body.inertia, wd), _cross(w, _matvec(body.inertia, w))))
+        moments.append(_add(_matvec(body.inertia, wd), _cross(w, _matvec(body.inertia, w)),
+                            _cross(body.com, forces[-1])))
     tau = [_ZERO] * len(joints)
-    f_next, n_next = [_ZERO] * 3, [_ZERO] * 3
     for i in reversed(range(len(joints))):
-        body = joints[i].body
-        f_child = joints[i + 1].to_parent(f_next) if i + 1 < len(joints) else f_next
-        n_child = joints[i + 1].to_parent(n_next) if i + 1 < len(joints) else n_next
-        p_child = joints[i + 1].offset if i + 1 < len(joints) else [_ZERO] * 3
-        f_next = _add(forces[i], f_child)
-        n_next = _add(moments[i], n_child, _cross(body.com, forces[i]), _cross(p_child, f_child))
-        tau[i] = f_next[2] if body.prismatic else n_next[2]
+        f, n = forces[i], moments[i]
+        tau[i] = f[2] if joints[i].body.prismatic else n[2]
+        parent = joints[i].body.parent
+        if parent >= 0:
+            f_p = joints[i].to_parent(f)
+            forces[parent] = _add(forces[parent], f_p)
+            moments[parent] = _add(moments[parent], joints[i].to_parent(n), _cross(joints[i].offset, f_p))
     return tau
 
 
@@ -358,13 +374,15 @@ def _kinetic(M: sp.Matrix, u: Sequence[sp.Symbol]) -> sp.Expr:
 def _potential(joints: Sequence[_Joint], gravity: Vec) -> sp.Expr:
     """V = -sum_i m_i g . p_com_i, with g carried into each body frame (no rotation matrices).
 
-    g . p_com_i = sum_{k <= i} g_{k-1} . offset_k + g_i . com_i, where g_k is g in B_k.
+    g . p_com_i = g . p_parent + g_parent . offset_i + g_i . com_i, where g_k is g in B_k.
     """
-    g = list(gravity)
-    height, terms = _ZERO, []
+    frames = []  # (g . origin of B_i, g in B_i)
+    terms = []
     for joint in joints:
+        height, g = frames[joint.body.parent] if joint.body.parent >= 0 else (_ZERO, list(gravity))
         height = height + _dot(g, joint.offset)
         g = joint.to_child(g)
+        frames.append((height, g))
         if joint.body.mass != 0:
             terms.append(-joint.body.mass * (height + _dot(g, joint.body.com)))
     return sp.Add(*terms)
@@ -417,25 +435,6 @@ def _matmul(a, b) -> list:
 
 def _rz(c: sp.Expr, s: sp.Expr) -> list:
     return [[c, -s, _ZERO], [s, c, _ZERO], [_ZERO, _ZERO, sp.Integer(1)]]
-
-
-def _rot_x(alpha: float) -> np.ndarray:
-    """Rx(alpha) with entries snapped to exact 0/+-1 (as Python ints) where they are."""
-    c, s = snap_float(math.cos(alpha)), snap_float(math.sin(alpha))
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=object)
-
-
-def snap_float(x: float) -> float | int:
-    """x, or exactly 0, 1 or -1 when within SNAP_TOL of one (cos/sin of DH angles such as
-    pi/2, so structural zeros stay zeros in the generated code)."""
-    for exact in (0, 1, -1):
-        if abs(x - exact) < SNAP_TOL:
-            return exact
-    return x
-
-
-def _snap(x: float) -> sp.Expr:
-    return _num(snap_float(x))
 
 
 def _num(x) -> sp.Expr:
