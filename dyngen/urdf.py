@@ -165,6 +165,8 @@ def _parse(path: Path, src: str):
     try:
         urdf = yourdfpy.URDF.load(str(path), build_scene_graph=False, build_collision_scene_graph=False,
                                   load_meshes=False, load_collision_meshes=False)
+    except KeyError as exc:
+        raise ModelError(f"{src}: not a valid URDF: an element lacks the attribute {exc}") from None
     except Exception as exc:  # noqa: BLE001 - any parser failure is a bad file
         raise ModelError(f"{src}: not a valid URDF: {_one_line(exc)}") from None
     finally:
