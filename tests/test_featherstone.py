@@ -73,7 +73,7 @@ def _states(n: int, seed: int):
     for _ in range(SAMPLES):
         q, qd, qdd = rng.uniform(-2, 2, n), rng.uniform(-2, 2, n), rng.uniform(-3, 3, n)
         R = rng.uniform(-50, 50, n)
-        moving = (rng.random(n) < 0.6).astype(float)
+        moving = (rng.random(n) < 0.6) * rng.choice([-1.0, 1.0], n)  # sign_i or 0 (held)
         yield q, qd, qdd, R, moving
 
 
@@ -147,7 +147,7 @@ def test_held_dynamics_matches_sympy_path(name):
         qdd, R_full, pivot = (_np(x) for x in new.held_dynamics(q, qd, R, moving))
         qdd_ref, R_full_ref, pivot_ref = (_np(x) for x in ref.held_dynamics(q, qd, R, moving))
         pivot, pivot_ref = pivot[0], pivot_ref[0]
-        m = moving == 1.0
+        m = moving != 0.0
         assert np.all(qdd[~m] == 0.0)
         assert np.all(R_full[m] == R[m])
         M, N = _matrix(ref.mass_matrix(q)), _np(ref.bias(q, qd))
@@ -222,3 +222,64 @@ def test_forward_and_held_dynamics_grow_linearly_with_links():
         tail = np.array(sizes[2:], float), column[2:]
         slope, intercept = np.polyfit(*tail, 1)
         assert np.max(np.abs(slope * tail[0] + intercept - tail[1]) / tail[1]) < 0.02
+
+
+def _random_tree(seed: int):
+    """A branched tree (two branches off body 1), general joint axes and placements, full
+    inertias, armature, damping and Coulomb friction."""
+    from dyngen.bodytree import Body, BodyTree, rpy_matrix, snapped
+
+    rng = np.random.default_rng(seed)
+    parents = [-1, 0, 1, 1, 3, 0]
+    kinds = ["revolute", "revolute", "prismatic", "revolute", "revolute", "prismatic"]
+    axes = [(0, 0, 1), (0, 1, 0), (1, 0, 0), (0, 0, -1), tuple(rng.normal(size=3)), (0, -1, 0)]
+    bodies = []
+    for i, (p, kind, axis) in enumerate(zip(parents, kinds, axes)):
+        A = rng.normal(size=(3, 3))
+        axis = np.asarray(axis, float) / np.linalg.norm(axis)
+        bodies.append(Body(
+            name=f"b{i}", parent=p, joint=kind, rotation=snapped(rpy_matrix(rng.uniform(-3, 3, 3))),
+            translation=tuple(rng.uniform(-0.4, 0.4, 3)), mass=float(rng.uniform(0.5, 4)),
+            com=tuple(rng.uniform(-0.2, 0.2, 3)), inertia=tuple(map(tuple, A @ A.T * 0.05 + 0.01 * np.eye(3))),
+            axis=tuple(axis), armature=float(rng.uniform(0, 0.3)), damping=float(rng.uniform(0, 0.5)),
+            friction=float(rng.uniform(0, 2))))
+    return BodyTree(tuple(bodies), tuple(rng.normal(size=3) * 5))
+
+
+def test_tree_with_joint_terms_matches_sympy_newton_euler():
+    """featherstone on a branched tree (ABA, hybrid ABA) against the independent sympy
+    Newton-Euler pass of dyngen.serial (closed form, Cholesky solves)."""
+    import sympy as sp
+
+    from dyngen.dynamics import Dynamics, closed_form_functions
+    from dyngen.featherstone import tree_functions
+    from dyngen.serial import tree_equations
+
+    tree = _random_tree(11)
+    n = tree.n
+    q = tuple(sp.Symbol(f"q{i}", real=True) for i in range(n))
+    u = tuple(sp.Symbol(f"q{i}_dot", real=True) for i in range(n))
+    eqs = tree_equations(tree, q, u)
+    ref = closed_form_functions(Dynamics(None, q, u, eqs.mass_matrix, eqs.bias, eqs.kinetic, eqs.potential,
+                                         {}, "recursive", name="ref", tree=tree,
+                                         friction=tuple(b.friction for b in tree.bodies)))
+    new = tree_functions("tree", tree)
+    for q_, qd, qdd, R, moving in _states(n, 5):
+        for f in ("mass_matrix", "bias", "energy"):
+            args = (q_,) if f == "mass_matrix" else (q_, qd)
+            for a, b in zip(_outputs(getattr(new, f), args), _outputs(getattr(ref, f), args)):
+                assert _rel(a, b) < RTOL, f
+        assert _rel(_np(new.inverse_dynamics(q_, qd, qdd)), _np(ref.inverse_dynamics(q_, qd, qdd))) < RTOL
+        M = _matrix(ref.mass_matrix(q_))
+        cond = np.linalg.cond(M)
+        assert _rel(_np(new.forward_dynamics(q_, qd, R)), _np(ref.forward_dynamics(q_, qd, R))) < RTOL * cond
+        qd_held = np.where(moving != 0, qd, 0.0)  # held joints are at rest
+        held_new = new.held_dynamics(q_, qd_held, R, moving)
+        held_ref = ref.held_dynamics(q_, qd_held, R, moving)
+        for a, b in zip(held_new[:2], held_ref[:2]):  # qdd, R_full (the pivots differ by definition)
+            assert _rel(_np(a), _np(b)) < RTOL * cond
+
+
+def _outputs(f, args):
+    out = f(*args)
+    return [_np(x) for x in (out if isinstance(out, (list, tuple)) else [out])]

@@ -156,3 +156,15 @@ def test_every_serial_chain_matches_pinocchio(rel):
     functions = {f: getattr(dyn.functions, f) for f in ("mass_matrix", "bias", "forward_dynamics", "inverse_dynamics")}
     worst = worst_errors(path, [], robot, functions)
     assert max(worst.values()) < RTOL, worst
+
+
+@needs_robots
+def test_branched_tree_matches_pinocchio():
+    """The recursive algorithms also handle trees: Solo-12 (four legs on a fixed trunk)."""
+    path = ROBOTS / "solo_description/robots/solo12.urdf"
+    robot = read_urdf(path)
+    assert not robot.tree.is_chain
+    dyn = derive(model_of(robot, "solo12"))
+    functions = {f: getattr(dyn.functions, f) for f in ("mass_matrix", "bias", "forward_dynamics", "inverse_dynamics")}
+    worst = worst_errors(path, [], robot, functions)
+    assert max(worst.values()) < RTOL, worst
