@@ -4,8 +4,8 @@ state).
 
 The UR5, the Panda (fingers locked) and the Kinova arm are compiled and compared through
 the shared library; every other robot of example-robot-data that dyngen loads as a
-fixed-base serial chain is compared through its CasADi functions (same expressions as the
-compiled code, without the compile), so a new robot in the package is tested without a code
+fixed-base serial chain is compared through its recursive CasADi functions (the
+expressions of the compiled code, without the compile), so a new robot in the package is tested without a code
 change. Pinocchio reads the URDF's ``<dynamics damping friction>`` itself; its rnea/aba
 know nothing of them, so the reference adds damping * v + friction * sign(v) to N.
 """
@@ -23,6 +23,7 @@ pin = pytest.importorskip("pinocchio")
 
 from dyngen.derive import derive  # noqa: E402
 from dyngen.errors import ModelError  # noqa: E402
+from dyngen.featherstone import tree_functions  # noqa: E402
 from dyngen.model import make_model  # noqa: E402
 from dyngen.urdf import home_posture, read_urdf  # noqa: E402
 
@@ -142,6 +143,8 @@ def test_named_robot_matches_pinocchio(name, isolated_cache):
 def test_every_serial_chain_matches_pinocchio(rel):
     """Every robot of example-robot-data that is a fixed-base serial chain (as it loads)."""
     path = ROBOTS / rel
+    if rel in {r for r, _ in NAMED.values()}:
+        pytest.skip("compared through its compiled library in test_named_robot_matches_pinocchio")
     try:
         robot = read_urdf(path)
     except ModelError as exc:
@@ -152,8 +155,8 @@ def test_every_serial_chain_matches_pinocchio(rel):
         pinocchio_model(path, [])
     except Exception as exc:  # noqa: BLE001 - Pinocchio's own parse failures
         pytest.skip(f"Pinocchio does not load it: {exc}")
-    dyn = derive(model_of(robot, "robot"))
-    functions = {f: getattr(dyn.functions, f) for f in ("mass_matrix", "bias", "forward_dynamics", "inverse_dynamics")}
+    dyn = tree_functions("robot", robot.tree)  # the recursive form (derive's closed form: test_urdf.py)
+    functions = {f: getattr(dyn, f) for f in ("mass_matrix", "bias", "forward_dynamics", "inverse_dynamics")}
     worst = worst_errors(path, [], robot, functions)
     assert max(worst.values()) < RTOL, worst
 
