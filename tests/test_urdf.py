@@ -197,3 +197,29 @@ def test_sanitized_joint_name(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(ModelError, match="no such URDF file"):
         load_model(tmp_path / "none.urdf")
+
+
+def test_limits_accept_inf_in_any_model(tmp_path):
+    """[limits] takes inf/-inf (TOML literals or strings) for an unbounded side in every form."""
+    path = tmp_path / "slider.toml"
+    path.write_text("""
+[model]
+name = "slider"
+coordinates = ["x"]
+[energy]
+kinetic = "x_dot**2"
+[actuators]
+upper = [1.0]
+lower = [-1.0]
+[task]
+start = [0.0]
+target = [1.0]
+[limits]
+lower = [-inf]
+upper = ["inf"]
+""")
+    model = load_model(path)
+    assert model.limits.lower == (-math.inf,) and model.limits.upper == (math.inf,)
+    path.write_text(path.read_text().replace('upper = ["inf"]', 'upper = ["nan"]'))
+    with pytest.raises(ModelError, match=r"\[limits\].upper: expected a list of numbers or inf/-inf"):
+        load_model(path)
