@@ -73,7 +73,9 @@ def coordinate_name(joint: str) -> str:
     name = re.sub(r"\W", "_", joint, flags=re.ASCII)
     if not name or name[0].isdigit():
         name = "j_" + name
-    if name in RESERVED:
+    from . import model
+
+    if name in RESERVED | set(getattr(model, "FUNCTION_NAMES", ())):
         name += "_"
     return name
 

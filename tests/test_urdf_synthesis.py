@@ -88,13 +88,17 @@ class PControlReplay:
                 qdd, _ = self.accelerations(y[:n], y[n:], moving, regime)
                 return np.concatenate([y[n:], qdd])
 
-            sol = solve_ivp(rhs, (t, t_max), x, method="DOP853", rtol=1e-13, atol=1e-13, events=events)
+            sol = solve_ivp(rhs, (t, t_max), x, method="DOP853", rtol=1e-13, atol=1e-13, events=events,
+                            dense_output=True)
             hits = [(te[0], k) for k, te in enumerate(sol.t_events) if len(te)]
             assert hits, "no event before t_max"
-            t, k = min(hits)
+            t_event, k = min(hits)
+            for ts in np.linspace(t, t_event, 41):  # holding forces along the phase
+                y = sol.sol(ts) if ts < t_event else sol.y_events[k][0]
+                _, tau = self.accelerations(y[:n], y[n:], moving, regime)
+                holding = np.maximum(holding, np.where(moving, 0.0, np.abs(tau)))
+            t = t_event
             x = sol.y_events[k][0].copy()
-            _, tau = self.accelerations(x[:n], x[n:], moving, regime)
-            holding = np.maximum(holding, np.where(moving, 0.0, np.abs(tau)))
             kind, j = labels[k]
             if kind == "switch":
                 regime[j] = 2
@@ -133,4 +137,4 @@ def test_ur5_subchain_p0_replayed_with_pinocchio(tmp_path):
     T, F, holding = replay.run(best.order, best.start_values, best.switch_values)
     assert abs(T - best.T) < TOL, (T, best.T)
     assert np.max(np.abs(F - best.final)) < TOL, (F, best.final)
-    assert np.all(holding <= 150.0)
+    assert np.all(holding <= 150.0 * (1 + 1e-9)), holding  # held joints stay within their bounds
