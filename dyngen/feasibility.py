@@ -77,12 +77,9 @@ class StaticCheck:
 def static_friction(model) -> np.ndarray:
     """Static (breakaway) friction magnitude per joint (N m or N); zero when the model has none.
 
-    Read from the model's optional ``static_friction`` sequence (one value per coordinate).
+    From :attr:`ManipulatorModel.static_friction` (a URDF's ``<dynamics friction>``).
     """
-    values = getattr(model, "static_friction", None)
-    if values is None:
-        return np.zeros(model.n)
-    return np.abs(np.asarray(values, dtype=float).reshape(model.n))
+    return np.abs(np.asarray(model.static_friction, dtype=float).reshape(model.n))
 
 
 def _inverse_dynamics(compiled):

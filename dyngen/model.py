@@ -116,6 +116,14 @@ class ManipulatorModel:
         return None
 
     @property
+    def static_friction(self) -> tuple[float, ...]:
+        """Coulomb friction per coordinate (N m or N): at rest it holds a joint up to this force
+        (docs/DESIGN.md, "Joint friction"); 0 where the model has none."""
+        if self.body_tree is not None:
+            return tuple(float(b.friction) for b in self.body_tree.bodies)
+        return (0.0,) * self.n
+
+    @property
     def tree(self) -> "BodyTree | None":
         """The body tree of a DH table or URDF model (:mod:`dyngen.bodytree`); None otherwise."""
         if self.body_tree is not None:

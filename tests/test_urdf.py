@@ -223,3 +223,34 @@ upper = ["inf"]
     path.write_text(path.read_text().replace('upper = ["inf"]', 'upper = ["nan"]'))
     with pytest.raises(ModelError, match=r"\[limits\].upper: expected a list of numbers or inf/-inf"):
         load_model(path)
+
+
+def test_static_check_counts_static_friction(tmp_path):
+    """Held at q = 0 the pendulum needs m g L = 7.85 N m against gravity; its Coulomb friction
+    (3 N m) holds part of it, so a 6 N m actuator holds the pose (7.85 - 3 = 4.85 N m needed)
+    and is refused once the friction is set to 0 (docs/DESIGN.md, "Joint friction")."""
+    from dyngen.build import build_model
+    from dyngen.feasibility import static_check
+
+    (tmp_path / "pendulum.urdf").write_text(pendulum_urdf())
+    mgl = MASS * G * LENGTH
+    for friction, feasible in ((FRICTION, True), (0.0, False)):
+        toml = tmp_path / f"weak{int(friction)}.toml"
+        toml.write_text(f"""
+[urdf]
+file = "pendulum.urdf"
+friction = {{ hinge = {friction} }}
+[actuators]
+upper = [6.0]
+lower = [-6.0]
+[task]
+start = [0.0]
+target = [0.3]
+""")
+        model = load_model(toml)
+        assert model.static_friction == (friction,)
+        check = static_check(build_model(model))
+        assert check.feasible is feasible
+        if not feasible:
+            v = check.violation
+            assert v.pose == "start" and abs(abs(v.needed) - mgl) <= 1e-12 * mgl
