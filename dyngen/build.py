@@ -77,14 +77,35 @@ class CompiledModel:
         return self.model.n
 
     def native(self, function: str):
-        """A compiled function (``mass_matrix``, ``forward_dynamics``, ...) called through
-        ctypes (about 1 us per call from Python); the CasADi Function when there is no library."""
-        from .native import NativeFunction
+        """A compiled function (``mass_matrix``, ``forward_dynamics``, ...) called from Python
+        without CasADi's call layer (:mod:`dyngen.native`: under 1 us per call plus the
+        function's own time on the extension path); the CasADi Function when there is no
+        library.
+
+        Takes the inputs in order (lists, tuples or float64 arrays of n values), returns fresh
+        ndarrays (a tuple for several outputs); bad lengths or non-finite inputs raise a
+        one-line ValueError.
+        """
+        from .native import native_function
 
         casadi_function = getattr(self.functions, function)
         if self.library is None:
             return casadi_function
-        return NativeFunction(self.library, casadi_function)
+        return native_function(self.library, casadi_function)
+
+    def batch(self, function: str):
+        """A compiled function evaluated at K states in one C call (:mod:`dyngen.native`).
+
+        Inputs of shape (K, n_i), or (n_i,) for an input shared by every state; outputs of
+        shape (K, n) for vectors and (K, n, n) for matrices. Without a library (or without the
+        extension) the states are looped over in Python, with the same results.
+        """
+        from .native import LoopBatch, _Layout, native_function
+
+        casadi_function = getattr(self.functions, function)
+        if self.library is None:
+            return LoopBatch(casadi_function, _Layout(casadi_function))
+        return native_function(self.library, casadi_function, batched=True)
 
     def external(self, function: str):
         """A compiled function (``mass_matrix``, ``bias``, ``forward_dynamics``, ...) as a
