@@ -98,13 +98,16 @@ class Context:
         self.t0 = time.perf_counter()
 
     def compiled(self, name: str):
-        """The built-in model ``name``, built once per run (dyngen's usual build cache)."""
+        """The model ``name`` (a built-in name, a model file, or ``erd:<path>`` of a file of
+        example-robot-data), built once per run (dyngen's usual build cache)."""
         if name not in self._compiled:
             from dyngen.build import build_model
-            from dyngen.models import get_model
+            from dyngen.models import resolve_model
+
+            from .harness import resolve_path
 
             try:
-                self._compiled[name] = build_model(get_model(name))
+                self._compiled[name] = build_model(resolve_model(resolve_path(name)))
             except Exception as exc:  # noqa: BLE001 - any build failure makes the benchmark unavailable
                 self._compiled[name] = exc
         value = self._compiled[name]

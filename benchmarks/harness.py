@@ -221,6 +221,16 @@ def pinocchio_prefix() -> Path:
     raise HarnessUnavailable("no cmeel.prefix/include/pinocchio next to the pinocchio module")
 
 
+def resolve_path(spec: str) -> str:
+    """``erd:<path>`` -> that file of the example-robot-data package; anything else unchanged."""
+    if not spec.startswith("erd:"):
+        return spec
+    path = pinocchio_prefix() / "share" / "example-robot-data" / "robots" / spec[4:]
+    if not path.exists():
+        raise HarnessUnavailable(f"{spec}: not in the installed example-robot-data ({path} missing)")
+    return str(path)
+
+
 def eigen_include(prefix: Path) -> Path:
     """Eigen headers: a cmeel-eigen package, the system's, or the copy shipped with CasADi."""
     candidates = [prefix / "include" / "eigen3", Path("/usr/include/eigen3"), Path("/usr/local/include/eigen3")]

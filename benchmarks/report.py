@@ -119,9 +119,11 @@ def figure(result: BenchResult, output: Path) -> None:
         if not _scaling_figure(path, d.get("models", [])):
             return
     elif "contenders" in d:
-        key = "seconds_per_call" if result.kind == "rhs" else "seconds"
         labels = list(d["contenders"])
-        unit = {"rhs": "time per call (s), median and min-max", "simulate": "time per simulation (s)",
+        key = next((k for k in ("seconds_per_call", "seconds_per_state") if k in d["contenders"][labels[0]]),
+                   "seconds")
+        unit = {"rhs": "time per call (s), median and min-max", "pycall": "time per call (s), median and min-max",
+                "batch": "time per state (s), median and min-max", "simulate": "time per simulation (s)",
                 "shoot": "time per shooting solve (s)"}.get(result.kind, "time (s)")
         _bars(path, result.title, labels, [d["contenders"][k][key] for k in labels], unit)
     elif result.kind == "synthesize" and "compiled" in d:

@@ -6,7 +6,7 @@ Contenders, all on the same state and checked against each other:
   with ``numpy.linalg.solve``: what a user writes first;
 - the model's CasADi Function (SX) called from Python;
 - the compiled library called from Python (``CompiledModel.external``, CasADi's call layer,
-  and ``CompiledModel.native``, dyngen's thin ctypes path);
+  and ``CompiledModel.native``, dyngen's fast path);
 - the compiled function in a tight C loop (``c/loop.c``): the floor;
 - for serial arms: Pinocchio's ``aba`` from Python, and in a tight C++ loop built with the
   same compiler flags (``c/aba_loop.cpp``).
@@ -24,7 +24,7 @@ from .timing import interleaved, python_block, ratio
 
 C_LOOP = "compiled, tight C loop"
 FROM_PYTHON = "compiled library, from Python"
-NATIVE = "compiled library, dyngen ctypes path (CompiledModel.native)"
+NATIVE = "compiled library, dyngen fast path (CompiledModel.native)"
 CASADI_SX = "CasADi Function (SX), from Python"
 PIN_PY = "Pinocchio aba, from Python"
 PIN_CPP = "Pinocchio aba, tight C++ loop"
@@ -153,13 +153,13 @@ def _ratios(res: BenchResult, samples, model_name: str) -> None:
     if lambdas:
         pairs.append((lambdas[0], FROM_PYTHON, "staying in Python: fastest lambdify vs the library"))
         if NATIVE in samples:
-            pairs.append((lambdas[0], NATIVE, "staying in Python: fastest lambdify vs dyngen's ctypes path"))
+            pairs.append((lambdas[0], NATIVE, "staying in Python: fastest lambdify vs dyngen's fast path"))
     if NATIVE in samples:
-        pairs.append((FROM_PYTHON, NATIVE, "CasADi's call layer vs dyngen's ctypes path, both from Python"))
+        pairs.append((FROM_PYTHON, NATIVE, "CasADi's call layer vs dyngen's fast path, both from Python"))
     if PIN_PY in samples:
         pairs.append((PIN_PY, FROM_PYTHON, "both called from Python"))
         if NATIVE in samples:
-            pairs.append((PIN_PY, NATIVE, "both called from Python (dyngen through ctypes)"))
+            pairs.append((PIN_PY, NATIVE, "both called from Python (dyngen fast path)"))
     for num, den, meaning in pairs:
         r = res.add_ratio(ratio(f"{model_name}: {num} / {den}", samples, num, den, meaning))
         if r is None:

@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, NamedTuple
 
-from . import motion, nlp, rhs, scaling
+from . import motion, nlp, pycall, rhs, scaling
 from .common import BenchResult, Context, Settings, Unavailable
 from .report import render
 from .timing import machine, versions
@@ -53,6 +53,13 @@ KINDS: dict[str, Kind] = {
     "crosscheck": Kind("CasADi/IPOPT cross-check",
                        "IPOPT solve times and iterations of the fixed-structure and free time-optimal NLPs "
                        "that cross-check the P0-control, and whether their T agrees.", nlp.run),
+    "pycall": Kind("forward dynamics from Python, per call",
+                   "Time of one call of forward_dynamics(q, qdot, R) from Python: dyngen's fast path "
+                   "(CompiledModel.native), its ctypes fallback, CasADi's call layer and virtual machine, and "
+                   "pinocchio.aba; each contender's difference from the CasADi Function.", pycall.run_pycall),
+    "batch": Kind("batched forward dynamics, per state",
+                  "Time per state of forward dynamics at K states: one batched C call (CompiledModel.batch) "
+                  "against Python loops over the fast path and over pinocchio.aba.", pycall.run_batch),
     "scaling": Kind("scaling with degrees of freedom",
                     "Derive + generate + compile time, CasADi instruction count of the forward dynamics and "
                     "compiled call time (C loop) against the number of joints.", scaling.run),
@@ -62,9 +69,9 @@ KINDS: dict[str, Kind] = {
 def load_problems(path: Path = PROBLEMS, quick: bool = False) -> list[dict]:
     """The problem suite, with the ``quick`` overrides applied in quick mode."""
     with open(path, "rb") as f:
-        problems = tomllib.load(f)["problem"]
+        document = tomllib.load(f)
     out = []
-    for p in problems:
+    for p in expand_robots(document["problem"], document.get("robots", []), path.name):
         p = dict(p)
         overrides = p.pop("quick", {})
         if quick:
@@ -73,6 +80,26 @@ def load_problems(path: Path = PROBLEMS, quick: bool = False) -> list[dict]:
             raise ValueError(f"{path.name}: problem {p.get('name')!r} has unknown kind {p.get('kind')!r} "
                              f"(choose from {', '.join(KINDS)})")
         out.append(p)
+    return out
+
+
+def expand_robots(problems: list[dict], robots: list[dict], source: str) -> list[dict]:
+    """Each problem with ``each = "robot"`` becomes one problem per robot, named
+    ``<name>-<robot>``, with the robot's keys (``model``, ``pinocchio``, ``lock``, ...)."""
+    out = []
+    for p in problems:
+        if p.get("each") is None:
+            out.append(p)
+            continue
+        if p["each"] != "robot":
+            raise ValueError(f"{source}: problem {p.get('name')!r}: each = {p['each']!r} (only \"robot\")")
+        for robot in robots:
+            if "name" not in robot or "model" not in robot:
+                raise ValueError(f"{source}: robots: every robot needs a name and a model, got {robot!r}")
+            q = {k: v for k, v in p.items() if k != "each"}
+            q.update({k: v for k, v in robot.items() if k != "name"})
+            q["name"], q["robot"] = f"{p['name']}-{robot['name']}", robot["name"]
+            out.append(q)
     return out
 
 
