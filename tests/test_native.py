@@ -212,3 +212,19 @@ def test_extension_is_cached_by_python_and_source(isolated_cache, fastcall_on):
     path = native._build_extension()
     assert path.parent.parent == isolated_cache and path.parent.name.startswith("fastcall-")
     assert native._build_extension() == path
+
+
+def test_batched_calls_from_threads_agree(compiled_models, rng, fastcall_on):
+    """Batched calls of K >= 64 states release the GIL: concurrent calls must not interfere."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    compiled = compiled_models("puma560")
+    batch = compiled.batch("held_dynamics")
+    values = [_inputs(compiled, rng, 300) for _ in range(4)]
+    args = [(v["q"], v["qdot"], v["R"], v["moving"]) for v in values]
+    expected = [batch(*a) for a in args]
+    with ThreadPoolExecutor(max_workers=4) as pool:
+        results = list(pool.map(lambda i: batch(*args[i % 4]), range(40)))
+    for i, res in enumerate(results):
+        for a, b in zip(res, expected[i % 4]):
+            np.testing.assert_array_equal(a, b)
