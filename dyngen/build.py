@@ -78,9 +78,9 @@ class CompiledModel:
 
     def native(self, function: str):
         """A compiled function (``mass_matrix``, ``forward_dynamics``, ...) called from Python
-        without CasADi's call layer (:mod:`dyngen.native`: under 1 us per call plus the
-        function's own time on the extension path); the CasADi Function when there is no
-        library.
+        without CasADi's call layer (:mod:`dyngen.native`: a few hundred nanoseconds per
+        call on top of the function's own time on the extension path); the CasADi Function
+        when there is no library.
 
         Takes the inputs in order (lists, tuples or float64 arrays of n values), returns fresh
         ndarrays (a tuple for several outputs); bad lengths or non-finite inputs raise a

@@ -7,8 +7,10 @@ calls the generated C functions of a model's library directly, on one of two pat
   compiled once per Python, numpy and source version into the build cache
   (``<cache>/fastcall-<hash>/``), calls the generated function through its address in the
   loaded library, with the vectorcall protocol and no per-call numpy conversion (lists,
-  tuples and float64 arrays are read in place). About 0.5 us per call plus the function's
-  own time, and a batched variant that loops over K states in C.
+  tuples and float64 arrays are read in place). A few hundred nanoseconds per call on top
+  of the function's own time (the PUMA 560's forward dynamics: about 0.45 us per call, C
+  function included, on a quiet 2-core Xeon), and a batched variant that loops over K
+  states in C.
 - **ctypes** (fallback): preallocated argument, result and work arrays passed through
   ``ctypes``, about 3-4 us per call. Used when the extension cannot be built (no compiler,
   no Python headers; a ``RuntimeWarning`` says why, once per process) or when

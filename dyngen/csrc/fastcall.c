@@ -79,8 +79,8 @@ static int work_init(Work *wk, const FunctionObject *f) {
     wk->res = (double **)wk->heap[1];
     if (!wk->arg || !wk->res) goto nomem;
   } else {
-    memset(wk->arg_stack, 0, sizeof(wk->arg_stack));
-    memset(wk->res_stack, 0, sizeof(wk->res_stack));
+    memset(wk->arg_stack, 0, (size_t)f->sz_arg * sizeof(double *));
+    memset(wk->res_stack, 0, (size_t)f->sz_res * sizeof(double *));
     wk->arg = wk->arg_stack;
     wk->res = wk->res_stack;
   }
