@@ -18,7 +18,8 @@
 Both run once per robot of ``problems.toml``'s ``robots`` list. The Pinocchio model comes
 from the robot's DH table (``pinocchio = "dh"``) or from a URDF file
 (``pinocchio = "urdf"``: the model's own file; or a path), with the robot's ``lock`` joints
-removed by ``pinocchio.buildReducedModel`` at q = 0. ``erd:<path>`` names a file of the
+removed by ``pinocchio.buildReducedModel`` at q = 0; continuous joints get Pinocchio's
+(cos q, sin q) configuration (converted before timing). ``erd:<path>`` names a file of the
 example-robot-data package (``<cmeel.prefix>/share/example-robot-data/robots/<path>``).
 """
 from __future__ import annotations
@@ -72,6 +73,23 @@ def pinocchio_for(problem: dict, compiled):
     return pin, model, model.createData()
 
 
+def pinocchio_configuration(model, q: np.ndarray) -> np.ndarray:
+    """Joint angles (..., nv) as Pinocchio configurations (..., nq): a continuous
+    (unbounded revolute) joint is (cos q, sin q); other joints are copied."""
+    if model.nq == model.nv:
+        return q
+    out = np.empty(q.shape[:-1] + (model.nq,))
+    for joint in model.joints[1:]:
+        iq, iv = joint.idx_q, joint.idx_v
+        if joint.nq == 2 and joint.nv == 1:
+            out[..., iq], out[..., iq + 1] = np.cos(q[..., iv]), np.sin(q[..., iv])
+        elif joint.nq == joint.nv:
+            out[..., iq:iq + joint.nq] = q[..., iv:iv + joint.nv]
+        else:
+            raise Unavailable(f"Pinocchio joint {joint.shortname()} has nq = {joint.nq}, nv = {joint.nv}")
+    return out
+
+
 def _rel(a, b) -> float:
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
@@ -112,8 +130,9 @@ def run_pycall(problem: dict, ctx: Context, res: BenchResult) -> None:
                         "the fast-path rows time the ctypes fallback")
     try:
         pin, pmodel, pdata = pinocchio_for(problem, compiled)
-        fns[PIN_PY] = lambda a, b, c: pin.aba(pmodel, pdata, a, b, c)
-        contenders[PIN_PY] = python_block(lambda: pin.aba(pmodel, pdata, q, qd, R))
+        q_pin = pinocchio_configuration(pmodel, q)
+        fns[PIN_PY] = lambda a, b, c: pin.aba(pmodel, pdata, pinocchio_configuration(pmodel, np.asarray(a)), b, c)
+        contenders[PIN_PY] = python_block(lambda: pin.aba(pmodel, pdata, q_pin, qd, R))
     except Unavailable as exc:
         res.unavailable(PIN_PY, str(exc))
     ctx.log(f"{res.name}: timing {len(contenders)} contenders")
@@ -172,10 +191,11 @@ def run_batch(problem: dict, ctx: Context, res: BenchResult) -> None:
     try:
         pin, pmodel, pdata = pinocchio_for(problem, compiled)
         pin_out = np.empty((K, compiled.n))
+        Q_pin = pinocchio_configuration(pmodel, Q)  # converted before timing
 
         def pin_loop():
             for k in range(K):
-                pin_out[k] = pin.aba(pmodel, pdata, Q[k], Qd[k], R[k])
+                pin_out[k] = pin.aba(pmodel, pdata, Q_pin[k], Qd[k], R[k])
             return pin_out
 
         results[PIN_LOOP] = pin_loop
