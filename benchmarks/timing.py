@@ -76,10 +76,15 @@ def python_block(fn: Callable[[], object]) -> Block:
 
 
 def calibrate(block: Block, target: float) -> int:
-    """Smallest power-of-two call count whose block lasts at least ``target`` seconds."""
+    """Smallest power-of-two call count whose block lasts at least ``target`` seconds.
+
+    A block that reaches the target is run once more and kept only if that run lasts at
+    least half the target too: on a shared machine one preempted block would otherwise
+    stop the calibration early and leave blocks too short to time.
+    """
     k = 1
     while k < MAX_CALLS:
-        if block(k) * k >= target:
+        if block(k) * k >= target and block(k) * k >= target / 2:
             return k
         k *= 2
     return k
