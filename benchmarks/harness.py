@@ -197,10 +197,55 @@ def pinocchio_model(arm):
     return model
 
 
+def _z_to(axis: np.ndarray) -> np.ndarray:
+    """A rotation Q with Q e_z = axis (unit)."""
+    a = axis / np.linalg.norm(axis)
+    c = float(a[2])
+    if c > 1.0 - 1e-15:
+        return np.eye(3)
+    if c < -1.0 + 1e-15:
+        return _rot_x(np.pi)
+    v = np.array([-a[1], a[0], 0.0])  # e_z x a
+    K = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + K + K @ K / (1.0 + c)
+
+
+def pinocchio_rows(model) -> list[dict]:
+    """Joint rows (as :func:`joint_rows`) of a serial ``pinocchio.Model`` with 1-DOF joints.
+
+    A joint about (along) any axis a becomes a joint about (along) z of the frame rotated by
+    Q with Q e_z = a; the placements and inertias are expressed in the rotated frames, so
+    the C++ harness, which knows z joints only, computes the same dynamics.
+    """
+    import pinocchio as pin
+
+    rows, Q_parent, q0 = [], np.eye(3), pin.neutral(model)
+    for i in range(1, model.njoints):
+        joint = model.joints[i]
+        if model.parents[i] != i - 1 or joint.nv != 1:
+            raise HarnessUnavailable(f"the Pinocchio model is not a serial chain of 1-DOF joints (joint {i})")
+        jdata = joint.createData()
+        joint.calc(jdata, q0)
+        S = np.asarray(jdata.S, float).ravel()  # motion subspace: linear, angular
+        prismatic = np.linalg.norm(S[3:]) < 0.5
+        Q = _z_to(S[:3] if prismatic else S[3:])
+        placement, inertia = model.jointPlacements[i], model.inertias[i]
+        rows.append({"prismatic": bool(prismatic), "R": Q_parent.T @ placement.rotation @ Q,
+                     "p": Q_parent.T @ placement.translation, "mass": float(inertia.mass),
+                     "com": Q.T @ inertia.lever, "inertia": Q.T @ inertia.inertia @ Q,
+                     "armature": float(model.armature[joint.idx_v])})
+        Q_parent = Q
+    return rows
+
+
 def pinocchio_description(arm) -> str:
-    """The model file read by ``c/aba_loop.cpp``."""
-    lines = [f"{len(arm.links)} " + " ".join(f"{g:.17g}" for g in arm.gravity)]
-    for row in joint_rows(arm):
+    """The model file read by ``c/aba_loop.cpp``, of a DH arm or a serial ``pinocchio.Model``."""
+    if hasattr(arm, "njoints"):
+        rows, gravity = pinocchio_rows(arm), np.asarray(arm.gravity.linear, float)
+    else:
+        rows, gravity = joint_rows(arm), arm.gravity
+    lines = [f"{len(rows)} " + " ".join(f"{g:.17g}" for g in gravity)]
+    for row in rows:
         values = [*row["R"].ravel(), *row["p"], row["mass"], *row["com"], *row["inertia"].ravel(), row["armature"]]
         lines.append(f"{int(row['prismatic'])} " + " ".join(f"{v:.17g}" for v in values))
     return "\n".join(lines) + "\n"
@@ -247,7 +292,8 @@ def eigen_include(prefix: Path) -> Path:
 
 
 def aba_loop(arm, workdir: Path, states, build: bool = True) -> NativeLoop:
-    """``c/aba_loop.cpp`` built against the ``pin`` wheel (cached; ``build=False``: cache only)."""
+    """``c/aba_loop.cpp`` built against the ``pin`` wheel (cached; ``build=False``: cache only),
+    for a DH arm or a serial ``pinocchio.Model`` (:func:`pinocchio_description`)."""
     prefix = pinocchio_prefix()
     if not (prefix / "include" / "pinocchio" / "algorithm" / "aba.hpp").exists():
         raise HarnessUnavailable(f"the pin wheel ships no C++ headers (looked in {prefix.name}/include)")

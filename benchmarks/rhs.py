@@ -118,22 +118,26 @@ def run(problem: dict, ctx: Context, res: BenchResult) -> None:
 
 
 def _add_pinocchio(problem, ctx, res, model, states, python, native) -> None:
-    if model.serial_arm is None:
-        res.unavailable("Pinocchio", f"{model.name} is not a DH serial arm")
-        return
+    from .pycall import pinocchio_configuration, pinocchio_for
+
+    spec = dict(problem)
+    if spec.get("pinocchio") is True:
+        spec["pinocchio"] = "dh"
     try:
-        import pinocchio as pin
-    except ImportError as exc:
-        res.unavailable("Pinocchio", f"pinocchio is not installed ({exc})")
-        return
+        import pinocchio  # noqa: F401 - imported before the setup time starts
+    except ImportError:
+        pass
     t0 = time.perf_counter()
-    pmodel = harness.pinocchio_model(model.serial_arm)
-    pdata = pmodel.createData()
-    python[PIN_PY] = (lambda q, qd, R: pin.aba(pmodel, pdata, q, qd, R), time.perf_counter() - t0)
+    try:
+        pin, pmodel, pdata = pinocchio_for(spec, ctx.compiled(problem["model"]))
+    except Unavailable as exc:
+        res.unavailable("Pinocchio", str(exc))
+        return
+    python[PIN_PY] = (lambda q, qd, R: pin.aba(pmodel, pdata, pinocchio_configuration(pmodel, np.asarray(q)), qd, R),
+                      time.perf_counter() - t0)
     try:
         ctx.log(f"{res.name}: building the Pinocchio C++ harness (cached after the first build)")
-        native[PIN_CPP] = harness.aba_loop(model.serial_arm, ctx.settings.workdir, states,
-                                           build=not ctx.settings.quick)
+        native[PIN_CPP] = harness.aba_loop(pmodel, ctx.settings.workdir, states, build=not ctx.settings.quick)
     except harness.HarnessUnavailable as exc:
         res.unavailable(PIN_CPP, str(exc))
 

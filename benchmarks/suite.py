@@ -84,8 +84,9 @@ def load_problems(path: Path = PROBLEMS, quick: bool = False) -> list[dict]:
 
 
 def expand_robots(problems: list[dict], robots: list[dict], source: str) -> list[dict]:
-    """Each problem with ``each = "robot"`` becomes one problem per robot, named
-    ``<name>-<robot>``, with the robot's keys (``model``, ``pinocchio``, ``lock``, ...)."""
+    """Each problem with ``each = "robot"`` becomes one problem per robot (except those in
+    its ``skip`` list), named ``<name>-<robot>``, with the robot's keys (``model``,
+    ``pinocchio``, ``lock``, ...)."""
     out = []
     for p in problems:
         if p.get("each") is None:
@@ -96,7 +97,9 @@ def expand_robots(problems: list[dict], robots: list[dict], source: str) -> list
         for robot in robots:
             if "name" not in robot or "model" not in robot:
                 raise ValueError(f"{source}: robots: every robot needs a name and a model, got {robot!r}")
-            q = {k: v for k, v in p.items() if k != "each"}
+            if robot["name"] in p.get("skip", ()):
+                continue
+            q = {k: v for k, v in p.items() if k not in ("each", "skip")}
             q.update({k: v for k, v in robot.items() if k != "name"})
             q["name"], q["robot"] = f"{p['name']}-{robot['name']}", robot["name"]
             out.append(q)
