@@ -184,16 +184,21 @@ def joint_rows(arm) -> list[dict]:
 
 def pinocchio_model(arm):
     """A ``pinocchio.Model`` of a DH arm, with armature and gravity (see :func:`joint_rows`)."""
+    return model_from_rows(joint_rows(arm), arm.gravity)
+
+
+def model_from_rows(rows: list[dict], gravity):
+    """The ``pinocchio.Model`` of z joints that ``c/aba_loop.cpp`` builds from ``rows``."""
     import pinocchio as pin
 
     model = pin.Model()
     parent = 0
-    for i, row in enumerate(joint_rows(arm)):
+    for i, row in enumerate(rows):
         joint = pin.JointModelPZ() if row["prismatic"] else pin.JointModelRZ()
         parent = model.addJoint(parent, joint, pin.SE3(row["R"], row["p"]), f"joint{i + 1}")
         model.appendBodyToJoint(parent, pin.Inertia(row["mass"], row["com"], row["inertia"]), pin.SE3.Identity())
-    model.armature = np.array([row["armature"] for row in joint_rows(arm)])
-    model.gravity.linear = np.asarray(arm.gravity, float)
+    model.armature = np.array([row["armature"] for row in rows])
+    model.gravity.linear = np.asarray(gravity, float)
     return model
 
 
