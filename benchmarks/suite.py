@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, NamedTuple
 
-from . import motion, nlp, rhs, scaling
+from . import controller, motion, nlp, rhs, scaling
 from .common import BenchResult, Context, Settings, Unavailable
 from .report import render
 from .timing import machine, versions
@@ -53,6 +53,10 @@ KINDS: dict[str, Kind] = {
     "crosscheck": Kind("CasADi/IPOPT cross-check",
                        "IPOPT solve times and iterations of the fixed-structure and free time-optimal NLPs "
                        "that cross-check the P0-control, and whether their T agrees.", nlp.run),
+    "controller": Kind("exported P-control",
+                       "Time of one step of the exported C controller (holding force included), timed in C, "
+                       "and the closed loop with the plant against the open-loop prediction, with threshold "
+                       "and with time-scheduled switching.", controller.run),
     "scaling": Kind("scaling with degrees of freedom",
                     "Derive + generate + compile time, CasADi instruction count of the forward dynamics and "
                     "compiled call time (C loop) against the number of joints.", scaling.run),

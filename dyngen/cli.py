@@ -1,4 +1,4 @@
-"""Command line: ``dyngen derive|simulate|shoot|optimize|table1|crosscheck|bench``.
+"""Command line: ``dyngen derive|simulate|shoot|optimize|table1|crosscheck|export|closedloop|bench``.
 
 A thin layer: flags -> config dataclasses -> stage verbs -> text or ``--json``. Joints are
 numbered from 1 here, as in the paper. Bad input gives one line on stderr and exit 2.
@@ -529,6 +529,10 @@ def _extend_parser(add) -> None:
     p.add_argument("--scan-points", type=int, default=21)
     p.add_argument("--tol", type=float)
     integrator(p)
+
+    from .cli_export import add_parsers as add_export_parsers
+
+    COMMANDS.update(add_export_parsers(add))
 
     p = add("bench", "run the benchmark suite", model=False)
     p.add_argument("--quick", action="store_true", help="a short run (under a minute)")

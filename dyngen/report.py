@@ -206,3 +206,29 @@ def plot_start_scan(result, model, path: Path) -> Path:
 def sample(sim, control, T: float, count: int = 400) -> SimulationResult:
     """Re-run ``control`` with its trajectory sampled on ``count`` points of [0, T]."""
     return sim.run(control, sample_times=np.linspace(0.0, T, count))
+
+
+def plot_closedloop(rep, predicted: SimulationResult, model, path: Path) -> Path:
+    """q(t) and R(t) of the closed-loop runs (threshold, time-scheduled) over the open-loop
+    prediction ``predicted`` (a sampled simulation of the same control)."""
+    plt = _pyplot()
+    n = model.n
+    fig, axes = plt.subplots(2, n, figsize=(4.2 * n, 5.6), sharex=True, squeeze=False)
+    traj = predicted.trajectory
+    for i in range(n):
+        qu, fu = _unit(model, i)
+        for row, (pred, label) in enumerate(((traj.q[:, i], f"{model.coordinates[i]} [{qu}]"),
+                                             (traj.R[:, i], f"R{i + 1} [{fu}]"))):
+            ax = axes[row, i]
+            ax.plot(traj.t, pred, color="0.6", lw=3, label="prediction (open loop)")
+            for run, style in ((rep.threshold, "-"), (rep.time_scheduled, "--")):
+                data = run.q[:, i] if row == 0 else run.R[:, i]
+                ax.plot(run.t, data, style, lw=1.2, label=run.policy.replace("_", "-"))
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[0, i].set_title(f"joint {i + 1}")
+        axes[1, i].set_xlabel("t [s]")
+    axes[0, 0].legend(fontsize=8)
+    pert = ", ".join(f"{k} {100 * (v - 1):+g}%" for k, v in rep.perturbation.items()) or "nominal plant"
+    fig.suptitle(f"{model.name}: closed loop at {rep.period:g} s ({pert}); predicted T = {rep.spec.T:.4f} s")
+    return _save(plt, fig, path)
