@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, NamedTuple
 
-from . import motion, nlp, pycall, rhs, scaling
+from . import controller, motion, nlp, pycall, rhs, scaling
 from .common import BenchResult, Context, Settings, Unavailable
 from .report import render
 from .timing import machine, versions
@@ -60,6 +60,10 @@ KINDS: dict[str, Kind] = {
     "batch": Kind("batched forward dynamics, per state",
                   "Time per state of forward dynamics at K states: one batched C call (CompiledModel.batch) "
                   "against Python loops over the fast path and over pinocchio.aba.", pycall.run_batch),
+    "controller": Kind("exported P-control",
+                       "Time of one step of the exported C controller (holding force included), timed in C, "
+                       "and the closed loop with the plant against the open-loop prediction, with threshold "
+                       "and with time-scheduled switching.", controller.run),
     "scaling": Kind("scaling with degrees of freedom",
                     "Derive + generate + compile time, CasADi instruction count of the forward dynamics and "
                     "compiled call time (C loop) against the number of joints.", scaling.run),
