@@ -183,7 +183,7 @@ def test_cli_export_from_shoot_json_and_closedloop_json(tmp_path):
      "--output"),
     (["export", "polar", "--output", "OUT", "--from", "missing.json"], "no such file"),
     (["export", "polar", "--output", "OUT", "--order", "1,2", "--start", "1.0", "--switch", "3.0,0.3"],
-     "outside"),
+     "travel"),
 ])
 def test_cli_bad_input_is_one_line(args, needle, tmp_path):
     args = [str(tmp_path / a) if a in ("OUT", "missing.json") else a for a in args]
