@@ -26,26 +26,10 @@ class CliError(DyngenError, ValueError):
 
 # ---------------------------------------------------------------------------------- utils
 
-def _jsonable(obj):
-    """Convert numpy types and non-finite floats (-> null) for JSON output."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        value = float(obj)
-        return value if math.isfinite(value) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def emit_json(document: dict) -> None:
-    json.dump(_jsonable(document), sys.stdout, indent=2)
+    from ._json import jsonable
+
+    json.dump(jsonable(document), sys.stdout, indent=2)
     sys.stdout.write("\n")
 
 
@@ -528,7 +512,7 @@ def _table1_csv(table, path: Path) -> None:
 
 def cmd_crosscheck(args) -> int:
     from . import report
-    from .crosscheck import CrosscheckConfig, crosscheck, plot_crosscheck
+    from .crosscheck import CrosscheckConfig, crosscheck
     from .simulate import Simulator
     from .synthesize import synthesize
 
@@ -548,7 +532,7 @@ def cmd_crosscheck(args) -> int:
         units = [(u, f"{u}/s", f) for u, f in (report._unit(model, i) for i in range(model.n))]
         path = Path(args.plot) / f"{model.name}_crosscheck.png"
         path.parent.mkdir(parents=True, exist_ok=True)
-        plot_crosscheck(rep, traj, str(path), units=units)
+        report.plot_crosscheck(rep, traj, path, units=units)
         figures.append(path)
     doc = rep.to_dict()
     doc["synthesis_seconds"] = synthesis.seconds

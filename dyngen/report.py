@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
-from .simulate import SimulationResult
+from .simulate import SimulationResult, Trajectory
 
 
 def _unit(model, i: int) -> tuple[str, str]:
@@ -231,4 +232,47 @@ def plot_closedloop(rep, predicted: SimulationResult, model, path: Path) -> Path
     axes[0, 0].legend(fontsize=8)
     pert = ", ".join(f"{k} {100 * (v - 1):+g}%" for k, v in rep.perturbation.items()) or "nominal plant"
     fig.suptitle(f"{model.name}: closed loop at {rep.period:g} s ({pert}); predicted T = {rep.spec.T:.4f} s")
+
+
+def plot_crosscheck(report, p0_result_trajectory: Trajectory | None, path,
+                    units: Sequence[tuple[str, str, str]] | None = None) -> Path:
+    """Overlay the P-control, fixed-structure NLP and free NLP motions: q, qdot and R
+    against t, one column per joint, written to ``path`` (any matplotlib format).
+    ``units[i]`` = (q unit, qdot unit, R unit) of joint i; default "rad or m",
+    "rad/s or m/s", "N m or N". ``report`` is a :class:`dyngen.crosscheck.CrosscheckReport`;
+    returns the path written."""
+    plt = _pyplot()
+
+    curves: list[tuple[str, Trajectory, dict]] = []
+    if p0_result_trajectory is not None:
+        curves.append(("P-control (simulation)", p0_result_trajectory,
+                       {"color": "k", "lw": 2.0}))
+    if report.fixed is not None and report.fixed.trajectory is not None:
+        curves.append((f"fixed-structure NLP, T = {report.fixed.T:.4f} s",
+                       report.fixed.trajectory, {"color": "tab:blue", "ls": "--"}))
+    if report.free is not None and report.free.trajectory is not None:
+        curves.append((f"free NLP, T = {report.free.T:.4f} s", report.free.trajectory,
+                       {"color": "tab:red", "ls": "-", "lw": 1.0}))
+    n = next((np.asarray(c[1].q).shape[1] for c in curves), 1)
+    fig, axes = plt.subplots(3, n, figsize=(4.5 * n, 8), squeeze=False, sharex=True)
+    for label, tr, style in curves:
+        t = np.asarray(tr.t)
+        for i in range(n):
+            axes[0, i].plot(t, np.asarray(tr.q)[:, i], label=label, **style)
+            axes[1, i].plot(t, np.asarray(tr.qdot)[:, i], **style)
+            if "free" in label:
+                axes[2, i].step(t, np.asarray(tr.R)[:, i], where="post", **style)
+            else:
+                axes[2, i].plot(t, np.asarray(tr.R)[:, i], **style)
+    for i in range(n):
+        uq, uv, uR = units[i] if units is not None else ("rad or m", "rad/s or m/s", "N m or N")
+        axes[0, i].set_ylabel(f"q{i + 1} [{uq}]")
+        axes[1, i].set_ylabel(f"q{i + 1}_dot [{uv}]")
+        axes[2, i].set_ylabel(f"R{i + 1} [{uR}]")
+        axes[2, i].set_xlabel("t [s]")
+        for r in range(3):
+            axes[r, i].grid(True, alpha=0.3)
+    if curves:
+        axes[0, 0].legend(fontsize=8)
+    fig.suptitle(f"{report.model}: cross-check by direct optimization")
     return _save(plt, fig, path)

@@ -19,15 +19,17 @@ from dyngen.crosscheck import (
     REGIME_II,
     CrosscheckConfig,
     CrosscheckReport,
+    NlpResult,
+    NlpStatus,
     control_switches,
     crosscheck,
-    plot_crosscheck,
     solve_fixed_structure,
     solve_free,
     structure_from_events,
 )
 from dyngen.functions import build_functions
 from dyngen.model import ActuatorBounds, ManipulatorModel, PositionLimits, Task
+from dyngen.report import plot_crosscheck
 from dyngen.simulate import Event, PControl, SimulationResult, SimulationStatus, Trajectory
 
 T_SINGLE = 2.0 * math.sqrt(2.0 * 293.0 / 600.0)  # 1.97653 s, bang-bang with constant inertia
@@ -88,7 +90,8 @@ def simulate_pcontrol(model, functions, pc: PControl, t_max: float = 50.0) -> Si
         events.append(Event(j, "start", t, x[:n].copy(), x[n:].copy()))
 
     while any(m != HELD for m in mode):
-        mv = np.array([0.0 if m == HELD else 1.0 for m in mode])
+        # held_dynamics contract: moving[i] = sign_i for a moving joint, 0 for a held one
+        mv = np.array([0.0 if m == HELD else float(s[i]) for i, m in enumerate(mode)])
         R = np.zeros(n)
         for i in range(n):
             if mode[i] == REGIME_I:
@@ -98,7 +101,7 @@ def simulate_pcontrol(model, functions, pc: PControl, t_max: float = 50.0) -> Si
 
         def rhs(_t, xx, R=R, mv=mv):
             qdd = np.asarray(functions.held_dynamics(xx[:n], xx[n:], R, mv)[0]).ravel()
-            return np.concatenate([xx[n:] * mv, qdd])
+            return np.concatenate([xx[n:] * mv**2, qdd])
 
         fns, info = [], []
         for i in range(n):
@@ -284,7 +287,7 @@ def test_polar_fixed_structure_from_row7(polar, polar_report):
     model, _ = polar
     r = polar_report
     assert r.fixed.success, r.fixed.message
-    assert r.fixed.status == "Solve_Succeeded"
+    assert r.fixed.status is NlpStatus.SOLVE_SUCCEEDED
     assert r.T_nlp_fixed <= 2.121 + 1e-6
     assert r.T_nlp_fixed <= r.T_shooting
     assert r.fixed.discretization_error < 1e-7 * r.T_nlp_fixed
@@ -364,7 +367,7 @@ def test_failed_solve_is_a_status(polar, row7):
     for res in (report.fixed, report.free):
         assert not res.success
         assert res.T is None and res.trajectory is None
-        assert res.status == "Maximum_Iterations_Exceeded"
+        assert res.status is NlpStatus.MAXIMUM_ITERATIONS_EXCEEDED
         assert "Maximum_Iterations_Exceeded" in res.message
     assert report.T_nlp_fixed is None and report.T_free is None
     assert report.rel_diff_fixed is None and report.gap_free_percent is None
@@ -384,7 +387,6 @@ def test_plot(polar_report, row7, tmp_path):
 
 def test_control_switches_of_failed_result_is_empty(polar):
     model, _ = polar
-    from dyngen.crosscheck import NlpResult
-    res = NlpResult("free", None, "Maximum_Iterations_Exceeded", False, 1, 0.0, "x")
+    res = NlpResult("free", None, NlpStatus.MAXIMUM_ITERATIONS_EXCEEDED, False, 1, 0.0, "x")
     assert control_switches(model, res) == ()
     assert isinstance(CrosscheckReport, type)
