@@ -2,31 +2,19 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from dyngen._json import jsonable
+
 from .common import BenchResult, Table, fmt_ratio
 
 
 def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, Path):
-        return x.name
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if x is None or isinstance(x, (str, int, bool)):
-        return x
-    return str(x)
+    """JSON-ready values; paths as their file names (the report names no machine path)."""
+    return jsonable(x, path=lambda p: p.name)
 
 
 def write_json(path: Path, meta: dict, results: Sequence[BenchResult]) -> None:

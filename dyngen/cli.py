@@ -516,13 +516,18 @@ def cmd_crosscheck(args) -> int:
     from .simulate import Simulator
     from .synthesize import synthesize
 
+    from .errors import CrosscheckError
+
+    try:
+        config = CrosscheckConfig(intervals=args.intervals)
+    except CrosscheckError as exc:
+        raise CliError(str(exc).replace("`intervals`", "--intervals")) from None
     compiled = build(args.model)
     model = compiled.model
     synthesis = synthesize(compiled, config=_synthesis_config(args, compiled))
     best = synthesis.best
     p0 = best.shooting.control if best else None
     p0_result = best.shooting.simulation if best else None
-    config = CrosscheckConfig(intervals=args.intervals)
     rep = crosscheck(model, compiled.functions, p0, p0_result, config=config)
     figures = []
     if args.plot:
@@ -574,11 +579,26 @@ def _print_crosscheck(rep, synthesis) -> None:
         print(f"  free optimum R{d.get('joint')}: {d.get('sign_changes')} sign change(s) at t = [{times}] s, {kind}")
 
 
-def cmd_bench(args) -> int:
+def _bench_suite():
+    """The benchmark suite: ``dyngen.benchmarks`` in an installed wheel, else the top-level
+    ``benchmarks/`` folder of a source checkout (put on sys.path, so that the processes the
+    suite spawns import it too)."""
     try:
-        from benchmarks.suite import main as bench_main
-    except ImportError as exc:
-        raise CliError(f"the benchmark suite is not installed ({exc})") from None
+        from .benchmarks import suite
+    except ModuleNotFoundError as exc:
+        if exc.name != f"{__package__}.benchmarks":
+            raise CliError(f"the benchmark suite cannot be imported ({exc})") from None
+        root = Path(__file__).resolve().parent.parent
+        if not (root / "benchmarks" / "suite.py").is_file():
+            raise CliError("the benchmark suite is not installed (dyngen.benchmarks is missing)") from None
+        if str(root) not in sys.path:
+            sys.path.insert(0, str(root))
+        from benchmarks import suite
+    return suite
+
+
+def cmd_bench(args) -> int:
+    bench_main = _bench_suite().main
     argv = ["--output", args.output] + (["--quick"] if args.quick else [])
     if args.select:
         argv += ["--select", args.select]

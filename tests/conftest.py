@@ -1,5 +1,6 @@
 """Shared fixtures: an isolated build cache, compiled built-in models, a seeded rng,
-and ``--update-golden`` to rewrite the checked-in generated code."""
+``--update-golden`` to rewrite the checked-in generated code, and skips for the markers
+``compiler`` (no C compiler) and ``ipopt`` (no IPOPT plugin in CasADi), with the reason."""
 from __future__ import annotations
 
 import os
@@ -11,6 +12,32 @@ import pytest
 def pytest_addoption(parser):
     parser.addoption("--update-golden", action="store_true",
                      help="rewrite generated/<model>/ from the current code generator")
+
+
+def _missing_peers() -> dict[str, str]:
+    """marker -> reason to skip, for the optional peers that are missing here."""
+    from dyngen.build import find_compiler
+
+    missing = {}
+    if find_compiler() is None:
+        missing["compiler"] = "needs a C compiler (none found: install gcc or clang, or set CC)"
+    try:
+        import casadi
+
+        has_ipopt = casadi.has_nlpsol("ipopt")
+    except Exception:  # noqa: BLE001 - a broken plugin counts as missing
+        has_ipopt = False
+    if not has_ipopt:
+        missing["ipopt"] = "needs CasADi's IPOPT plugin (casadi.has_nlpsol('ipopt') is False)"
+    return missing
+
+
+def pytest_collection_modifyitems(config, items):
+    missing = _missing_peers()
+    for item in items:
+        for marker, reason in missing.items():
+            if marker in item.keywords:
+                item.add_marker(pytest.mark.skip(reason=reason))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -60,6 +60,7 @@ def test_optimize_plots(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_crosscheck_json_keys():
     doc = run_json("crosscheck", "polar")
     assert {"T_shooting", "T_nlp_fixed", "T_free"} <= set(doc)

@@ -216,6 +216,7 @@ def test_start_at_stop_forces_zero_phases(polar):
 # ---------------------------------------------------------------------------------------
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_single_joint_closed_form(single):
     model, functions = single
     pc = PControl(order=(0,), start_values=(), switch_values=(1.2,))  # not the optimum
@@ -238,6 +239,7 @@ def test_single_joint_closed_form(single):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_polar_joint_1_alone_with_joint_2_held():
     """Zero travel of joint 2: it is held at q2 = 0 (I = 293), DESIGN.md check value."""
     import dataclasses
@@ -256,6 +258,7 @@ def test_polar_joint_1_alone_with_joint_2_held():
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_no_pcontrol_free_problem_still_solved(single, tmp_path):
     model, functions = single
     report = crosscheck(model, functions, None, None)
@@ -283,6 +286,7 @@ def _at_rest_at_target(model, traj, tol=1e-8):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_polar_fixed_structure_from_row7(polar, polar_report):
     model, _ = polar
     r = polar_report
@@ -307,6 +311,7 @@ def test_polar_fixed_structure_from_row7(polar, polar_report):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_polar_fixed_values_reproduce_simulation(polar, row7):
     model, functions = polar
     st = structure_from_events(model, row7.events, ROW7.order)
@@ -318,6 +323,7 @@ def test_polar_fixed_values_reproduce_simulation(polar, row7):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_polar_free_time_optimal(polar, polar_report):
     model, _ = polar
     r = polar_report
@@ -342,6 +348,7 @@ def test_polar_free_time_optimal(polar, polar_report):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_polar_position_limits(polar_report):
     model, functions = polar_model(PositionLimits(lower=(-np.inf, 0.0), upper=(np.inf, np.inf)))
     guess = polar_report.fixed.trajectory
@@ -360,6 +367,7 @@ def test_polar_position_limits(polar_report):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_failed_solve_is_a_status(polar, row7):
     model, functions = polar
     cfg = CrosscheckConfig(max_iter=1, refine=False, free_refine=False, max_swaps=0)
@@ -378,6 +386,7 @@ def test_failed_solve_is_a_status(polar, row7):
 
 
 @pytest.mark.slow
+@pytest.mark.ipopt
 def test_plot(polar_report, row7, tmp_path):
     path = tmp_path / "crosscheck.png"
     plot_crosscheck(polar_report, row7.trajectory, str(path),

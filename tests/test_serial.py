@@ -7,7 +7,6 @@ import math
 import time
 
 import numpy as np
-import pinocchio as pin
 import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
@@ -16,6 +15,11 @@ from dyngen.arms import planar2r, planar_chain, puma560, puma560_torque_limits
 from dyngen.errors import ModelError
 from dyngen.model import SerialArm, SerialLink
 from dyngen.serial import serial_arm_equations, serial_arm_equations_lagrange
+
+try:  # optional peer: only the Pinocchio comparisons need it (they skip without it)
+    import pinocchio as pin
+except ImportError:
+    pin = None
 
 RTOL = 1e-10  # recursive vs closed form, same float data
 PIN_RTOL = 1e-9  # against Pinocchio
@@ -101,6 +105,7 @@ def _pinocchio(arm: SerialArm) -> pin.Model:
 
 
 def _compare_with_pinocchio(arm: SerialArm, rng: np.random.Generator, count: int, q_range: float):
+    pytest.importorskip("pinocchio")
     n = len(arm.links)
     q, u = _symbols(n)
     evaluate = _numeric(serial_arm_equations(arm, q, u), q, u)

@@ -25,7 +25,7 @@ from dyngen.model import ActuatorBounds, ManipulatorModel, PositionLimits, Task
 from dyngen.reference import lambdify_held_dynamics, reference_simulate
 from dyngen.simulate import (PControl, SimulateConfig, SimulationStatus, Simulator, simulate)
 
-pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs a C compiler")
+pytestmark = pytest.mark.compiler
 
 J, M2, MT, A = 193.0, 97.0, 100.0, 1.0   # polar model, paper eq. (10)
 M3, G = 50.0, 9.81                        # vertical joint of the 3-DOF model
