@@ -127,3 +127,19 @@ def test_no_motion_gives_zero_without_solving():
     rep = crosscheck(model, functions, None, None)
     assert rep.fixed is None and rep.fixed_reason and rep.T_free == 0.0
     assert rep.gap_free_percent is None
+
+
+def test_json_helper_converts_numpy_and_non_finite_values():
+    import json
+    from pathlib import Path
+
+    from dyngen._json import jsonable
+
+    doc = {1: np.float64(0.5), "a": np.array([[1, 2]]), "b": (np.int32(3), np.bool_(True)),
+           "c": [math.nan, -math.inf], "p": Path("/x/y.png"), "s": NlpStatus.NO_MOTION}
+    out = jsonable(doc)
+    assert out == {"1": 0.5, "a": [[1, 2]], "b": [3, True], "c": [None, None], "p": "/x/y.png",
+                   "s": "No_Motion"}
+    assert jsonable(doc, path=lambda p: p.name)["p"] == "y.png"
+    assert type(out["b"][1]) is bool and type(out["b"][0]) is int
+    json.dumps(out, allow_nan=False)

@@ -41,6 +41,9 @@ from .transcription import MultipleShootingRK4 as MultipleShootingRK4
 
 __all__ = [
     "CrosscheckConfig",
+    "HELD",
+    "REGIME_I",
+    "REGIME_II",
     "Phase",
     "SwitchingStructure",
     "NlpResult",

@@ -163,7 +163,7 @@ def _structure_from_result(structure: SwitchingStructure, res: NlpResult,
                            n: int) -> SwitchingStructure:
     P = len(res.sequence)
     H = res.variables[:P]
-    X = res.variables[P:].reshape(P, 2 * n)
+    X = res.variables[P:P + 2 * n * P].reshape(P, 2 * n)
     return replace(structure, sequence=tuple(res.sequence),
                    event_times=tuple(np.cumsum(H).tolist()),
                    boundary_guess=tuple(X[j].copy() for j in range(P)))

@@ -117,7 +117,7 @@ def solve_free(model: ManipulatorModel, functions: ModelFunctions, *,
 
 def _describe(config: CrosscheckConfig, N: int) -> str:
     trans = make_transcription(config.transcription, int(config.free_substeps))
-    return f"{N} piecewise-constant control intervals, {trans.describe()}"
+    return f"{trans.name}, {N} piecewise-constant control intervals, {trans.describe()}"
 
 
 def _solve_free_once(model: ManipulatorModel, functions: ModelFunctions,
@@ -159,7 +159,7 @@ def _solve_free_once(model: ManipulatorModel, functions: ModelFunctions,
     lbg, ubg = con.bounds
     out = solve_nlp(name, w, T, con.expr, x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                     config=config)
-    disc = f"multiple shooting, {N} piecewise-constant control intervals, {trans.describe()}"
+    disc = f"{trans.name}, {N} piecewise-constant control intervals, {trans.describe()}"
     fail = {"name": name, "T": None, "status": out.status, "success": False,
             "iterations": out.iterations, "solve_time": out.seconds,
             "message": out.message(name), "discretization": disc}

@@ -83,7 +83,8 @@ class AbstractTranscription(abc.ABC):
     3. implement :meth:`sample`: the same discretization evaluated on numbers, for the
        optimal trajectory; it must agree with :meth:`segment` at the nodes;
     4. implement :meth:`refined` (the same transcription with half the node spacing) and
-       :meth:`describe` (a short text for reports, e.g. "RK4, 40 substeps");
+       :meth:`describe` (a short text of the settings for reports, e.g. "RK4, 40
+       substeps"), and set :attr:`name` (the method, e.g. "multiple shooting");
     5. optionally override :meth:`segments`, the ends of P segments at once (the default
        loops over :meth:`segment`), and :meth:`variables_guess`.
 
@@ -92,6 +93,7 @@ class AbstractTranscription(abc.ABC):
     """
 
     order: int = 1
+    name: str = ""
 
     @abc.abstractmethod
     def segment(self, dynamics: Dynamics, x_start: ca.MX, u: ca.MX, h: ca.MX) -> SegmentNodes:
@@ -155,6 +157,7 @@ class MultipleShootingRK4(AbstractTranscription):
     """
 
     order = 4
+    name = "multiple shooting"
 
     def __init__(self, substeps: int, unroll: bool | None = None) -> None:
         if not (isinstance(substeps, int) and substeps >= 1):
