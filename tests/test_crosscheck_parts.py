@@ -10,7 +10,13 @@ import numpy as np
 import pytest
 
 from dyngen.crosscheck import CrosscheckConfig, NlpStatus, crosscheck
-from dyngen.crosscheck.transcription import TRANSCRIPTIONS, Dynamics, MultipleShootingRK4
+from dyngen.crosscheck.transcription import (
+    TRANSCRIPTIONS,
+    AbstractTranscription,
+    Dynamics,
+    MultipleShootingRK4,
+    SegmentNodes,
+)
 from dyngen.errors import CrosscheckError
 from dyngen.functions import build_functions
 from dyngen.model import ActuatorBounds, ManipulatorModel, Task
@@ -143,3 +149,83 @@ def test_json_helper_converts_numpy_and_non_finite_values():
     assert jsonable(doc, path=lambda p: p.name)["p"] == "y.png"
     assert type(out["b"][1]) is bool and type(out["b"][0]) is int
     json.dumps(out, allow_nan=False)
+
+
+# ------------------------------------------------------------------------------------------
+# The transcription seam: a second transcription (trapezoidal collocation, with its own
+# variables and defects) plugged into both problems without touching them.
+# ------------------------------------------------------------------------------------------
+
+class Trapezoid(AbstractTranscription):
+    """Trapezoidal collocation: node states are NLP variables, the trapezoid rule the defects."""
+
+    order = 2
+    name = "trapezoidal collocation"
+
+    def __init__(self, substeps: int) -> None:
+        self.substeps = substeps
+
+    def describe(self) -> str:
+        return f"trapezoid, {self.substeps} steps"
+
+    def refined(self) -> "Trapezoid":
+        return Trapezoid(2 * self.substeps)
+
+    def segment(self, dynamics, x_start, u, h):
+        m = self.substeps
+        Z = ca.MX.sym("Z", dynamics.nx, m)
+        nodes = [x_start] + [Z[:, k] for k in range(m)]
+        f = [dynamics.rhs(x, u) for x in nodes]
+        defects = ca.vertcat(*(nodes[k + 1] - nodes[k] - h / m / 2 * (f[k][0] + f[k + 1][0])
+                               for k in range(m)))
+        aux = ca.horzcat(*(f[k][1] for k in range(m)))
+        return SegmentNodes(Z[:, m - 1], Z, aux, ca.vec(Z), defects)
+
+    def sample(self, dynamics, x_start, u, h):
+        nx = dynamics.nx
+        xn, xp, hh = ca.MX.sym("xn", nx), ca.MX.sym("xp", nx), ca.MX.sym("h")
+        uu = ca.MX.sym("u", dynamics.nu)
+        g = ca.Function("g", [xn, xp, uu, hh],
+                        [xn - xp - hh / 2 * (dynamics.rhs(xp, uu)[0] + dynamics.rhs(xn, uu)[0])])
+        step = ca.rootfinder("step", "newton", g)
+        X = [np.asarray(x_start, float)]
+        for _ in range(self.substeps):
+            X.append(np.asarray(step(X[-1], X[-1], u, h / self.substeps)).ravel())
+        A = np.array([np.asarray(dynamics.rhs(x, u)[1]).ravel() for x in X])
+        return np.linspace(0.0, h, self.substeps + 1), np.array(X), A
+
+
+T_SINGLE = 2.0 * math.sqrt(2.0 * 293.0 / 600.0)  # bang-bang with constant inertia, 0 -> 2
+
+
+@pytest.mark.ipopt
+def test_a_collocation_transcription_plugs_into_both_problems(monkeypatch):
+    """The trapezoid rule is exact for constant accelerations: both NLPs give the closed form."""
+    from dyngen.crosscheck import solve_fixed_structure, solve_free, structure_from_events
+    from dyngen.crosscheck.transcription import TRANSCRIPTIONS
+    from dyngen.simulate import Event
+
+    monkeypatch.setitem(TRANSCRIPTIONS, "trapezoid", Trapezoid)
+    q = ca.SX.sym("q", 1)
+    qd = ca.SX.sym("qd", 1)
+    functions = build_functions("single", q, qd, ca.SX(293.0), ca.vertcat(0 * qd[0]))
+    model = ManipulatorModel(name="single", coordinates=("q1",), parameters={},
+                             bounds=ActuatorBounds(upper=(600.0,), lower=(-600.0,)),
+                             task=Task(start=(0.0,), target=(2.0,), tolerance=(0.01,)))
+    config = CrosscheckConfig(transcription="trapezoid", substeps=4, intervals=20,
+                              free_refine=False)
+    events = (Event(0, "start", 0.0, np.zeros(1), np.zeros(1)),
+              Event(0, "switch", 1.1, np.array([1.2]), np.array([2.2])),  # a rough guess
+              Event(0, "stop", 2.0, np.array([2.0]), np.zeros(1)))
+    fixed = solve_fixed_structure(model, functions, structure_from_events(model, events, (0,)),
+                                  config=config)
+    assert fixed.success, fixed.message
+    assert fixed.T == pytest.approx(T_SINGLE, rel=1e-8)
+    assert fixed.event_values[0] == (0, "switch", pytest.approx(1.0, rel=1e-8))
+    assert fixed.discretization.startswith("trapezoid, 8 steps per phase")
+    assert fixed.discretization_error < 1e-9
+    assert fixed.trajectory.q[-1] == pytest.approx([2.0], abs=1e-8)
+    free = solve_free(model, functions, config=config)
+    assert free.success, free.message
+    assert free.T == pytest.approx(T_SINGLE, rel=1e-6)
+    assert free.discretization.startswith("trapezoidal collocation, 20 piecewise-constant")

@@ -298,7 +298,7 @@ def _solve_once(problem: _Fixed, structure: SwitchingStructure, trans: AbstractT
         Hg = np.array([p.duration_guess for p in phases])
         starts = [_x0(model)] + [Xg[:, j] for j in range(P - 1)]
         w0 = np.concatenate([Hg, Xg.T.reshape(-1)]
-                            + [trans.variables_guess(s, a, Xg[:, j])
+                            + [trans.variables_guess(s, np.vstack([a, Xg[:, j]]))
                                for j, (s, a) in enumerate(zip(segments, starts))])
     lbx = np.concatenate([lbx, np.full(extra.numel(), -np.inf)])
     ubx = np.concatenate([ubx, np.full(extra.numel(), np.inf)])

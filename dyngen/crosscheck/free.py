@@ -155,7 +155,8 @@ def _solve_free_once(model: ManipulatorModel, functions: ModelFunctions,
     T_ub = max(100.0 * T0, 1.0)
     lbx = np.concatenate([[1e-6 * T0], lbX.T.reshape(-1), -np.ones(n * N), np.full(k, -np.inf)])
     ubx = np.concatenate([[T_ub], ubX.T.reshape(-1), np.ones(n * N), np.full(k, np.inf)])
-    w0 = np.clip(np.concatenate([[T0], Xg.reshape(-1), Vg.reshape(-1), np.zeros(k)]), lbx, ubx)
+    w0 = np.clip(np.concatenate([[T0], Xg.reshape(-1), Vg.reshape(-1),
+                                 trans.variables_guess(nodes, Xg)]), lbx, ubx)
     lbg, ubg = con.bounds
     out = solve_nlp(name, w, T, con.expr, x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg,
                     config=config)

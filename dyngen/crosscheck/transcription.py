@@ -88,8 +88,8 @@ class AbstractTranscription(abc.ABC):
     5. optionally override :meth:`segments`, the ends of P segments at once (the default
        loops over :meth:`segment`), and :meth:`variables_guess`.
 
-    A transcription holds only its settings; it must be cheap to create and must not keep
-    state between calls.
+    A transcription holds its settings (it may cache the CasADi Functions it builds); it must
+    be cheap to create, and the same inputs must give the same expressions.
     """
 
     order: int = 1
@@ -122,16 +122,17 @@ class AbstractTranscription(abc.ABC):
                             ca.vertcat(*(p.variables for p in parts)),
                             ca.vertcat(*(p.defects for p in parts)))
 
-    def variables_guess(self, nodes: SegmentNodes, x_start: np.ndarray,
-                        x_end: np.ndarray) -> np.ndarray:
-        """Initial values of ``nodes.variables``: states interpolated linearly between the
-        guessed boundary states when the count is a multiple of nx, else zeros."""
+    def variables_guess(self, nodes: SegmentNodes, boundary: np.ndarray) -> np.ndarray:
+        """Initial values of ``nodes.variables`` from guessed states at the boundaries of its
+        P segments (``boundary`` shape (P+1, nx)): states interpolated linearly inside each
+        segment when the count is a multiple of P nx, else zeros."""
         k = nodes.variables.numel()
-        nx = np.size(x_start)
-        if k == 0 or k % nx:
+        P, nx = boundary.shape[0] - 1, boundary.shape[1]
+        if k == 0 or k % (P * nx):
             return np.zeros(k)
-        s = np.linspace(0.0, 1.0, k // nx + 2)[1:-1]
-        return (np.outer(1 - s, x_start) + np.outer(s, x_end)).ravel()
+        s = np.linspace(0.0, 1.0, k // (P * nx) + 2)[1:-1]
+        return np.concatenate([(np.outer(1 - s, a) + np.outer(s, b)).ravel()
+                               for a, b in zip(boundary[:-1], boundary[1:])])
 
 
 def rk4_step(rhs: ca.Function, x: ca.SX, u: ca.SX, h: ca.SX) -> tuple[ca.SX, ca.SX]:
