@@ -553,10 +553,14 @@ def cmd_crosscheck(args) -> int:
 
 
 def _print_crosscheck(rep, synthesis) -> None:
+    from .crosscheck import NlpStatus
+
     def line(label, res):
         if res is None:
             return f"{label:<34} -"
         T = f"{res.T:.9f} s" if res.T is not None else "no result"
+        if res.status is NlpStatus.NO_MOTION:
+            return f"{label:<34} {T:>16}  {res.message}"
         return (f"{label:<34} {T:>16}  IPOPT {res.status}, {res.iterations} iterations, "
                 f"{res.solve_time:.3f} s")
 

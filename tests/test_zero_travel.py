@@ -112,7 +112,7 @@ def test_crosscheck_still_is_zero_time(still):
         assert doc[key]["iterations"] == 0
     proc = run("crosscheck", still)  # the text report too
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
-    assert "No_Motion" in proc.stdout
+    assert "no joint moves" in proc.stdout
 
 
 # ------------------------------------------------------- joint 1 moves, joint 2 is held
