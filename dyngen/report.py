@@ -199,7 +199,10 @@ def plot_start_scan(result, model, path: Path) -> Path:
     ax.set_xlabel("start value p [rad or m: coordinate of the first joint of the order]")
     ax.set_ylabel("T [s]")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # no start values to scan (one or no moving joint)
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no start values to scan", ha="center", va="center", transform=ax.transAxes)
     ax.set_title(f"{model.name}: minimum time against start value (star: best per order)")
     return _save(plt, fig, path)
 

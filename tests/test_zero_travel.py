@@ -96,10 +96,13 @@ def test_shoot_still_is_zero_time(still):
     assert doc["residual"] == [0.0, 0.0] and doc["order"] == []
 
 
-def test_optimize_still_is_zero_time(still):
-    doc = run_json("optimize", still)
+def test_optimize_still_is_zero_time(still, tmp_path):
+    proc = run("optimize", still, "--json", "--plot", str(tmp_path))
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr  # no warning either
+    doc = json.loads(proc.stdout)
     assert doc["best"]["T"] == 0.0 and doc["best"]["order"] == []
     assert doc["best"]["final"] == [0.5, 0.25]
+    assert len(doc["figures"]) == 2 and all((tmp_path / f).stat().st_size > 0 for f in doc["figures"])
 
 
 @pytest.mark.ipopt
