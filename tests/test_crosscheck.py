@@ -399,3 +399,25 @@ def test_control_switches_of_failed_result_is_empty(polar):
     res = NlpResult("free", None, NlpStatus.MAXIMUM_ITERATIONS_EXCEEDED, False, 1, 0.0, "x")
     assert control_switches(model, res) == ()
     assert isinstance(CrosscheckReport, type)
+
+
+@pytest.mark.slow
+@pytest.mark.ipopt
+def test_negative_direction_follows_the_held_dynamics_contract():
+    """Joint 2 moves down (sign -1): held_dynamics gets moving = sign_i, so a wrong mask
+    (moving instead of moving**2) would flip its acceleration. The NLP with every value
+    fixed is the simulation and must reproduce the scipy reference."""
+    import dataclasses
+    model, functions = polar_model()
+    model = dataclasses.replace(model, task=Task(start=(0.0, 0.5), target=(2.0, -0.5),
+                                                 tolerance=(0.01, 0.01)))
+    assert tuple(model.task.signs) == (1, -1)
+    pc = PControl(order=(0, 1), start_values=(0.3,), switch_values=(1.1, 0.0))
+    sim = simulate_pcontrol(model, functions, pc)
+    st = structure_from_events(model, sim.events, pc.order)
+    res = solve_fixed_structure(model, functions, st, start_values=pc.start_values,
+                                switch_values=pc.switch_values)
+    assert res.success, res.message
+    assert res.T == pytest.approx(sim.T, rel=1e-6)
+    assert res.trajectory.q[-1] == pytest.approx(sim.final, abs=1e-6)
+    assert np.all(res.trajectory.qdot[:, 1] <= 1e-12)  # eq. (4) for sign -1
