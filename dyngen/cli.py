@@ -513,10 +513,9 @@ def _table1_csv(table, path: Path) -> None:
 def cmd_crosscheck(args) -> int:
     from . import report
     from .crosscheck import CrosscheckConfig, crosscheck
+    from .errors import CrosscheckError
     from .simulate import Simulator
     from .synthesize import synthesize
-
-    from .errors import CrosscheckError
 
     try:
         config = CrosscheckConfig(intervals=args.intervals)

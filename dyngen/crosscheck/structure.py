@@ -15,6 +15,8 @@ import numpy as np
 
 from ..errors import CrosscheckError
 from ..model import ManipulatorModel
+from ..pcontrol.semantics import moving_argument, relay_forces
+from ..pcontrol.types import Mode
 from ..simulate import Event
 
 __all__ = ["HELD", "REGIME_I", "REGIME_II", "Phase", "SwitchingStructure", "structure_from_events"]
@@ -34,26 +36,23 @@ class Phase:
     end_event: tuple[int, str]
     duration_guess: float
 
+    def _modes(self) -> list[Mode]:
+        return [_PCONTROL_MODE[m] for m in self.modes]
+
     def moving(self, model: ManipulatorModel) -> np.ndarray:
         """The ``moving`` input of ``held_dynamics``: sign_i for a moving joint, 0 for a
-        held one (docs/DESIGN.md, held dynamics)."""
-        signs = np.asarray(model.task.signs, float)
-        return np.array([0.0 if m == HELD else signs[i] for i, m in enumerate(self.modes)])
+        held one (:func:`dyngen.pcontrol.semantics.moving_argument`)."""
+        return moving_argument(self._modes(), np.asarray(model.task.signs, float))
 
     def forces(self, model: ManipulatorModel) -> np.ndarray:
-        """The relay force of each moving joint (0 for held joints)."""
-        signs = model.task.signs
-        up = np.asarray(model.bounds.upper, float)
-        lo = np.asarray(model.bounds.lower, float)
-        R = np.zeros(model.n)
-        for i, m in enumerate(self.modes):
-            if m == REGIME_I:
-                R[i] = up[i] if signs[i] > 0 else lo[i]
-            elif m == REGIME_II:
-                R[i] = lo[i] if signs[i] > 0 else up[i]
-        return R
+        """The relay force of each moving joint, 0 for held joints
+        (:func:`dyngen.pcontrol.semantics.relay_forces`)."""
+        return relay_forces(self._modes(), np.asarray(model.task.signs, float),
+                            model.bounds.upper, model.bounds.lower)
 
 
+#: The modes of :mod:`dyngen.pcontrol` (a held joint is held whether waiting or stopped).
+_PCONTROL_MODE = {HELD: Mode.STOPPED, REGIME_I: Mode.REGIME_I, REGIME_II: Mode.REGIME_II}
 _NEXT_MODE = {"start": REGIME_I, "switch": REGIME_II, "stop": HELD}
 
 
