@@ -35,6 +35,7 @@ from typing import Callable, Iterator
 
 import numpy as np
 
+from ._json import jsonable
 from .errors import DyngenError
 from .feasibility import StaticCheck, static_check
 from .synthesize import (OrderResult, OrderStatus, SynthesisConfig, SynthesisResult, moving_joints,
@@ -170,19 +171,6 @@ def order_record(index: int, res: OrderResult) -> dict:
     from .report import order_json
 
     return jsonable({"index": index, **order_json(res)})
-
-
-def jsonable(obj):
-    """numpy values -> Python, non-finite floats -> None (JSON null)."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
 
 
 def order_from_record(record: dict, compiled, config: SynthesisConfig) -> OrderResult:
