@@ -209,7 +209,11 @@ def _run(lib, spec: ControllerSpec, q0, period: float, substeps: int, t_max: flo
         raise ClosedLoopError("the closed-loop driver rejected its settings")
     status = _STATUS_OF_CODE.get(code, ClosedLoopStatus.T_MAX)
     m = io.n_samples
-    T = float(np.max(t_stopped)) if status is ClosedLoopStatus.DONE else math.inf
+    moved = np.asarray(spec.t_stop) >= 0.0  # joints with travel (zero-travel joints never stop)
+    if status is not ClosedLoopStatus.DONE:
+        T = math.inf
+    else:
+        T = float(np.max(t_stopped[moved])) if moved.any() else 0.0
     return ClosedLoopRun(policy="time_scheduled" if time_scheduled else "threshold", status=status, T=T,
                          final=final.copy(), error_T=T - spec.T, error_final=final - np.asarray(spec.final),
                          periods=int(io.periods), t=t[:m].copy(), q=q[:m].copy(), qdot=qd[:m].copy(),

@@ -130,6 +130,7 @@ def controller_sources(compiled, spec: ControllerSpec) -> dict[str, str]:
     context = {
         "name": model.name, "NAME": model.name.upper(), "n": model.n, "joints": joints,
         "order": list(spec.order), "start_values": lit(spec.start_values),
+        "order_len": max(len(spec.order), 1), "order_literals": [str(k) for k in spec.order] or ["0"],
         "start_len": max(len(spec.start_values), 1),
         "start_literals": lit(spec.start_values) or ["0.0"],
         "switch_literals": lit(spec.switch_values), "q0_literals": lit(q0), "qf_literals": lit(qf),

@@ -191,3 +191,23 @@ def test_cli_bad_input_is_one_line(args, needle, tmp_path):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.skipif(CC is None, reason="no C compiler")
+def test_no_motion_task_exports_strict_c_and_holds_still(compiled_models, tmp_path):
+    """start == target: an empty start order still gives strict C99, and the closed loop is
+    done at once with T = 0 and the arm held at q^0."""
+    base = compiled_models("polar")
+    model = dataclasses.replace(base.model, task=Task(start=(0.3, 0.2), target=(0.3, 0.2), tolerance=(0.01, 0.01)))
+    compiled = dataclasses.replace(base, model=model)
+    from dyngen.simulate import PControl
+
+    control = PControl((), (), (0.3, 0.2))
+    export_controller(compiled, control, tmp_path)
+    src = tmp_path / "polar_pcontrol.c"
+    proc = subprocess.run([CC, *STRICT, "-c", str(src), "-o", str(tmp_path / "p.o")], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    rep = closedloop(compiled, control)
+    for run in (rep.threshold, rep.time_scheduled):
+        assert run.status.name == "DONE" and run.T == 0.0
+        np.testing.assert_allclose(run.final, [0.3, 0.2], atol=1e-12)
