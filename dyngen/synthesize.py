@@ -20,33 +20,121 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
+
 
 from .shoot import ShootConfig, ShootingResult, shoot
 from .simulate import SimulationStatus, Simulator
 
-INFEASIBLE_T = 1e6  # stand-in for T = inf inside the bounded scalar minimiser (s)
-CERTIFY_DELTA = 1e-6  # start-value offset (units of the previous joint) for the optimality check
+INFEASIBLE_T = math.inf  # T where no valid P-control exists (s)
+CERTIFY_DELTA = 1e-6  # start-value offset (units of the previous joint) of the neighbour probes
+NEIGHBOUR_TOL = 1e-9  # a neighbour faster by more than this (s) refutes a minimum
+ACTIVE_TOL = 1e-6  # joints finishing within this of T (s) count as finishing last
+STATIONARITY_TOL = 1e-6  # KKT: largest linearised descent (s per unit normalised start value)
+STATIONARITY_RADIUS = 1e-3  # trust radius (normalised) of the stationarity LP
+NEAR_WARM_START = 0.02  # max-norm distance in u of a first-order warm start counted as close
+NEAR_ITERATIONS = 12  # Newton iterations allowed from a close warm start
+_SUCCESS_CODES = (0,)  # Simulator.final status codes usable for finite differences
 
 
 @dataclass(frozen=True)
 class SynthesisConfig:
-    """Search settings: orders (None = all), scan density, start-value tolerance."""
+    """Search settings.
+
+    ``scan_points``: start values of the coarse scan of a single start value (and of each
+    coordinate's scan when ``coordinate_scans``); ``start_tol``: stopping tolerance of the
+    local search on the normalised start values u in [0, 1]; ``max_iterations``: trust-region
+    iterations per local search; ``fd_step``: finite-difference step (normalised switching
+    and start values) of the finish-time gradients; ``restarts``: local searches restarted
+    from a faster neighbour found by the certificate. ``max_sweeps`` is kept for
+    compatibility (no longer used).
+    """
 
     orders: tuple[tuple[int, ...], ...] | None = None
-    scan_points: int = 21
-    start_tol: float = 1e-9
+    scan_points: int = 7
+    start_tol: float = 1e-10
     max_sweeps: int = 6
+    max_iterations: int = 60
+    fd_step: float = 1e-6
+    restarts: int = 3
+    coordinate_scans: bool = False
     shoot: ShootConfig = ShootConfig()
     workers: int = 1
+
+    def __post_init__(self):
+        problems = []
+        if not (isinstance(self.scan_points, int) and self.scan_points >= 2):
+            problems.append(f"`scan_points` must be an integer >= 2, got {self.scan_points!r}")
+        if not (0 < self.start_tol < 1e-2):
+            problems.append(f"`start_tol` must be in (0, 0.01), got {self.start_tol!r}")
+        if not (0 < self.fd_step < 1e-2):
+            problems.append(f"`fd_step` must be in (0, 0.01), got {self.fd_step!r}")
+        for key in ("max_iterations", "restarts"):
+            if not (isinstance(getattr(self, key), int) and getattr(self, key) >= 0):
+                problems.append(f"`{key}` must be an integer >= 0, got {getattr(self, key)!r}")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+
+@dataclass(frozen=True)
+class SearchCertificate:
+    """What was checked at an order's best start values.
+
+    ``stationarity``: the largest decrease of the linearised T = max_i t_i^f over the box of
+    start values within a normalised radius r, divided by r (s per unit normalised start
+    value; 0 at a KKT point of the epigraph problem min s s.t. t_i^f(p) <= s); None without
+    gradients. ``active``: the joints (0-based) finishing within ``ACTIVE_TOL`` of T;
+    ``equal_finish_residual``: max |t_i^f - T| over them (s). ``at_bounds``: start values at
+    an end of their range. ``neighbour_gain``: min over the probes p +- delta e_k (and along
+    the linearised descent direction) of T(probe) - T(p) (s; inf if no probe was feasible);
+    ``infeasible_neighbours``: probes without a valid P-control. ``faster_neighbour``: a
+    probe was faster by more than ``NEIGHBOUR_TOL``: the point is not a minimum.
+    """
+
+    method: str
+    stationarity: float | None
+    active: tuple[int, ...]
+    equal_finish_residual: float
+    at_bounds: tuple[str, ...]
+    neighbour_gain: float
+    infeasible_neighbours: int
+    faster_neighbour: bool
+    restarts: int
+    iterations: int
+
+    @property
+    def kkt(self) -> bool:
+        return self.stationarity is not None and self.stationarity <= STATIONARITY_TOL
+
+    def text(self) -> str:
+        parts = [self.method]
+        if len(self.active) > 1:
+            joints = " and ".join(str(j + 1) for j in self.active)
+            parts.append(f"equal finish of joints {joints} (|t_i^f - T| <= {self.equal_finish_residual:.1e} s)")
+        parts.extend(f"boundary minimum ({b})" for b in self.at_bounds)
+        if self.stationarity is not None:
+            parts.append(f"KKT residual {self.stationarity:.1e} s" + ("" if self.kkt else " (not stationary)"))
+        if self.neighbour_gain == math.inf:
+            parts.append("no feasible neighbour: the optimum lies on the boundary of the feasible start values")
+        elif self.faster_neighbour:
+            parts.append(f"a neighbour is faster by {-self.neighbour_gain:.2e} s")
+        else:
+            parts.append(f"T(neighbours) - T(p) >= {self.neighbour_gain:.2e} s: no neighbour is faster")
+        if self.infeasible_neighbours and self.neighbour_gain != math.inf:
+            parts.append(f"{self.infeasible_neighbours} neighbour(s) infeasible: the optimum lies on the "
+                         "boundary of the feasible start values, e.g. a holding force at its bound")
+        return "; ".join(parts)
 
 
 @dataclass(frozen=True)
 class OrderResult:
-    """The best P-control of one start order."""
+    """The best P-control of one start order.
+
+    ``certificate`` is the human-readable summary of ``checks`` (what was verified at the
+    best start values); ``status`` is ``optimal`` only when no probe refuted the minimum.
+    """
 
     order: tuple[int, ...]
     start_values: tuple[float, ...]
@@ -59,6 +147,7 @@ class OrderResult:
     shoots: int
     simulations: int
     seconds: float
+    checks: SearchCertificate | None = None
 
     @property
     def success(self) -> bool:
@@ -91,151 +180,349 @@ def all_orders(model) -> tuple[tuple[int, ...], ...]:
     return tuple(itertools.permutations(moving_joints(model)))
 
 
+@dataclass
+class _Point:
+    """One solved start value: the shooting result, the finish times of the moving joints
+    (s) and, once computed, their gradient and the switching values' sensitivity in u."""
+
+    result: ShootingResult
+    t: np.ndarray | None
+    grad: np.ndarray | None = None  # dt/du, (moving, m)
+    sens: np.ndarray | None = None  # dq^s/du on the moving joints, (moving, m)
+
+
 class _OrderSearch:
-    """T(p) for one order, memoised, with warm starts and counters."""
+    """T(u) for one order in normalised start values u in [0, 1]^m, memoised, with
+    predicted warm starts, finish-time gradients by the implicit function theorem, and
+    counters. u_k = 0 is a simultaneous start, u_k = 1 a start at the previous joint's stop;
+    p_k = q^0 + u_k (q^f - q^0) of joint order[k]."""
 
     def __init__(self, compiled, order, config: SynthesisConfig, sim: Simulator):
         self.compiled, self.order, self.config, self.sim = compiled, tuple(order), config, sim
-        q0, qf = np.asarray(compiled.model.task.start), np.asarray(compiled.model.task.target)
-        self.ranges = [(float(q0[k]), float(qf[k])) for k in self.order[:-1]]  # p_i in travel of order[i]
-        self.cache: dict[tuple[float, ...], ShootingResult] = {}
+        self.q0 = np.asarray(compiled.model.task.start, float)
+        self.qf = np.asarray(compiled.model.task.target, float)
+        self.ranges = [(float(self.q0[k]), float(self.qf[k])) for k in self.order[:-1]]  # (q^0, q^f) of order[k]
+        self.moving = np.array(sorted(self.order), dtype=int)
+        self.travel = (self.qf - self.q0)[self.moving]
+        self.m = len(self.ranges)
+        self.cache: dict[tuple[float, ...], _Point] = {}
         self.shoots = 0
         self.simulations = 0
 
-    def solve(self, p: tuple[float, ...]) -> ShootingResult:
-        key = tuple(min(max(float(v), lo), hi) for v, (lo, hi) in zip(p, map(sorted, self.ranges)))
+    def p_of(self, u) -> tuple[float, ...]:
+        u = np.clip(np.asarray(u, float), 0.0, 1.0)
+        return tuple(a if x == 0.0 else (b if x == 1.0 else a + x * (b - a))
+                     for x, (a, b) in zip(u, self.ranges))
+
+    def u_of(self, p) -> np.ndarray:
+        return np.array([(v - a) / (b - a) for v, (a, b) in zip(p, self.ranges)])
+
+    def point(self, u) -> _Point:
+        key = self.p_of(u)
         if key not in self.cache:
-            warm = self._nearest(key)
-            res = shoot(self.compiled, self.order, key, config=self.config.shoot, simulator=self.sim,
-                        initial=None if warm is None else warm.switch_values, full_result=False)
-            if not res.success and warm is not None:  # a poor warm start: retry from the default guess
+            warm, distance = self._predict(self.u_of(key))
+            near = warm is not None and distance <= NEAR_WARM_START
+            # From a close predicted warm start Newton converges in one or two iterations;
+            # a solve that needs many more is beyond the feasible set's edge (no P-control).
+            config = replace(self.config.shoot, max_iterations=min(self.config.shoot.max_iterations,
+                                                                   NEAR_ITERATIONS)) if near else self.config.shoot
+            res = shoot(self.compiled, self.order, key, config=config, simulator=self.sim,
+                        initial=warm, full_result=False)
+            t = self.sim.t_stop[self.moving].copy()  # the last simulation of shoot() is the solution's
+            if not res.success and warm is not None and not near:  # a poor warm start: retry from the default guess
+                self.simulations += res.simulations
                 res = shoot(self.compiled, self.order, key, config=self.config.shoot, simulator=self.sim,
                             full_result=False)
-                self.simulations += res.simulations
+                t = self.sim.t_stop[self.moving].copy()
             self.shoots += 1
             self.simulations += res.simulations
-            self.cache[key] = res
+            self.cache[key] = _Point(res, t if res.feasible else None)
         return self.cache[key]
 
-    def _nearest(self, key) -> ShootingResult | None:
-        good = [(k, r) for k, r in self.cache.items() if r.feasible]
+    def _predict(self, u: np.ndarray) -> tuple[np.ndarray | None, float]:
+        """Switching values predicted from the nearest solved point (first order if its
+        sensitivity is known) and the distance (max norm in u) to it."""
+        good = [(self.u_of(k), pt) for k, pt in self.cache.items() if pt.result.feasible]
         if not good:
+            return None, math.inf
+        uk, pt = min(good, key=lambda item: float(np.sum((item[0] - u) ** 2)))
+        s = pt.result.switch_values.copy()
+        if pt.sens is not None:
+            lo, hi = np.minimum(self.q0, self.qf)[self.moving], np.maximum(self.q0, self.qf)[self.moving]
+            s[self.moving] = np.clip(s[self.moving] + pt.sens @ (u - uk), lo, hi)
+        return s, (float(np.max(np.abs(u - uk))) if pt.sens is not None else math.inf)
+
+    def T(self, u) -> float:
+        """T(u) (s); inf where no valid P-control exists (no convergence, holding force out of bounds)."""
+        pt = self.point(u)
+        return pt.result.T if pt.t is not None else INFEASIBLE_T
+
+    def gradient(self, u) -> _Point | None:
+        """The point at u with dt^f/du, by the implicit function theorem on F(q^s, p) = q^f.
+
+        Forward differences of n_moving + m simulations at the shooting solution give
+        A = dF/dx, B = dF/du, C = dt/dx and D = dt/du (x: normalised switching values);
+        then dx/du = -A^-1 B and dt/du = D + C dx/du. None if a simulation fails or A is
+        singular.
+        """
+        pt = self.point(u)
+        if pt.t is None:
             return None
-        return min(good, key=lambda kr: sum((a - b) ** 2 for a, b in zip(kr[0], key)))[1]
+        if pt.grad is not None:
+            return pt
+        h = self.config.fd_step
+        key = self.p_of(u)
+        uu = self.u_of(key)
+        s0 = pt.result.switch_values
+        x0 = (s0[self.moving] - self.q0[self.moving]) / self.travel
+        F0 = (pt.result.final[self.moving] - self.qf[self.moving]) / self.travel
+        k = len(self.moving)
+        A, C = np.empty((k, k)), np.empty((k, k))
+        B, D = np.empty((k, self.m)), np.empty((k, self.m))
+        for j in range(k):
+            col = None
+            for step in ((h, -h) if x0[j] + h <= 1.0 else (-h, h)):
+                s = s0.copy()
+                s[self.moving[j]] = self.q0[self.moving[j]] + (x0[j] + step) * self.travel[j]
+                col = self._difference(key, s, step, F0, pt.t)
+                if col is not None:
+                    break
+            if col is None:
+                return None
+            A[:, j], C[:, j] = col
+        for j in range(self.m):
+            col = None
+            for step in ((h, -h) if uu[j] + h <= 1.0 else (-h, h)):
+                if not 0.0 <= uu[j] + step <= 1.0:
+                    continue
+                trial = uu.copy()
+                trial[j] += step
+                col = self._difference(self.p_of(trial), s0, step, F0, pt.t)
+                if col is not None:
+                    break
+            if col is None:
+                return None
+            B[:, j], D[:, j] = col
+        try:
+            dxdu = -np.linalg.solve(A, B)
+        except np.linalg.LinAlgError:
+            return None
+        if not np.all(np.isfinite(dxdu)):
+            return None
+        pt.grad = D + C @ dxdu
+        pt.sens = self.travel[:, None] * dxdu
+        return pt
 
-    def T(self, p) -> float:
-        """T(p) (s); inf where no valid P-control exists (no convergence, holding force out of bounds)."""
-        res = self.solve(tuple(p))
-        return res.T if res.feasible else math.inf
-
-    def finish_times(self, p) -> np.ndarray:
-        """t_i^f of every joint (s) at start values p (one extra simulation)."""
-        res = self.solve(tuple(p))
-        self.sim.final(self.order, tuple(p), res.switch_values)
+    def _difference(self, p, s, step, F0, t0):
         self.simulations += 1
-        return self.sim.t_stop.copy()
+        status, F, _T = self.sim.final(self.order, p, s)
+        if status not in _SUCCESS_CODES:
+            return None
+        dF = ((F[self.moving] - self.qf[self.moving]) / self.travel - F0) / step
+        dt = (self.sim.t_stop[self.moving] - t0) / step
+        return (dF, dt) if np.all(np.isfinite(dF)) and np.all(np.isfinite(dt)) else None
+
+    def finish_times(self, u) -> np.ndarray | None:
+        """t_i^f of the moving joints (s) at u; None where infeasible."""
+        return self.point(u).t
 
 
-def _minimize_1d(search: _OrderSearch, p: list[float], i: int, tol: float) -> tuple[float, str]:
-    """Minimise T over coordinate i of p; returns (best value, how it was certified)."""
-    a, b = sorted(search.ranges[i])
-    grid = np.linspace(a, b, search.config.scan_points)
-    values = []
-    for v in grid:
-        trial = list(p)
-        trial[i] = float(v)
-        values.append(search.T(trial))
-    values = np.asarray(values)
-    if not np.isfinite(values).any():
-        return p[i], "no feasible start value"
-    j = int(np.argmin(values))
-    lo, hi = grid[max(j - 1, 0)], grid[min(j + 1, len(grid) - 1)]
+def _linear_minimax(t: np.ndarray, G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, float]:
+    """min over d in [lo, hi] of max_i (t_i + G_i d): (d, value). Exact in 1-D; an LP otherwise."""
+    if G.shape[1] == 1:
+        cands = {float(lo[0]), float(hi[0])}
+        g = G[:, 0]
+        for a in range(len(t)):
+            for b in range(a + 1, len(t)):
+                if g[a] != g[b]:
+                    d = (t[b] - t[a]) / (g[a] - g[b])
+                    if lo[0] <= d <= hi[0]:
+                        cands.add(float(d))
+        best = min(cands, key=lambda d: (float(np.max(t + g * d)), abs(d)))
+        return np.array([best]), float(np.max(t + g * best))
+    from scipy.optimize import linprog
 
-    def with_value(v):
-        trial = list(p)
-        trial[i] = float(v)
-        return trial
+    m = G.shape[1]
+    c = np.zeros(m + 1)
+    c[-1] = 1.0
+    A = np.hstack([G, -np.ones((len(t), 1))])
+    res = linprog(c, A_ub=A, b_ub=-t, bounds=list(zip(lo, hi)) + [(None, None)], method="highs")
+    if res.status != 0:
+        return np.zeros(m), float(np.max(t))
+    d = np.clip(res.x[:m], lo, hi)
+    return d, float(np.max(t + G @ d))
 
-    # The kink: the last joint to finish changes inside [lo, hi].
-    if np.isfinite(values[max(j - 1, 0)]) and np.isfinite(values[min(j + 1, len(grid) - 1)]) and lo < hi:
-        t_lo, t_hi = search.finish_times(with_value(lo)), search.finish_times(with_value(hi))
-        last_lo, last_hi = int(np.argmax(t_lo)), int(np.argmax(t_hi))
-        if last_lo != last_hi:
-            def gap(v):
-                t = search.finish_times(with_value(v))
-                return t[last_lo] - t[last_hi]
-            try:
-                v = brentq(gap, lo, hi, xtol=tol, rtol=4 * np.finfo(float).eps)
-                t = search.finish_times(with_value(v))
-                return v, (f"equal finish of joints {last_lo + 1} and {last_hi + 1} "
-                           f"(|t_{last_lo + 1}^f - t_{last_hi + 1}^f| = {abs(t[last_lo] - t[last_hi]):.1e} s)")
-            except ValueError:
-                pass
-    res = minimize_scalar(lambda v: min(search.T(with_value(v)), INFEASIBLE_T), bounds=(lo, hi),
-                          method="bounded", options={"xatol": tol})
-    v = float(res.x)
-    start_end, stop_end = search.ranges[i]  # q^0 and q^f of the previous joint in the order
-    for end, how in ((start_end, "simultaneous start"), (stop_end, "start at the previous joint's stop")):
-        if search.T(with_value(end)) <= search.T(with_value(v)):
-            return end, f"boundary minimum ({how})"
-    return v, "smooth minimum (bounded Brent)"
+
+def _local_search(search: _OrderSearch, u: np.ndarray, tol: float) -> tuple[np.ndarray, int]:
+    """Trust-region sequential linear programming on the epigraph form min s s.t. t_i^f(u) <= s.
+
+    Each iteration linearises every finish time at u (gradients from the implicit function
+    theorem), minimises the linear model of max_i t_i^f over the box intersected with the
+    trust region, and accepts the step if the true T decreases by at least a tenth of the
+    predicted decrease. At a kink with m + 1 joints finishing together the step is Newton's
+    on the equal-finish conditions (quadratic convergence); on a smooth or boundary arc the
+    trust region shrinks onto the minimum. Returns (u, iterations).
+    """
+    T = search.T(u)
+    radius = 0.25
+    iterations = 0
+    for iterations in range(1, search.config.max_iterations + 1):
+        pt = search.gradient(u)
+        if pt is None:
+            break
+        lo, hi = np.maximum(-radius, -u), np.minimum(radius, 1.0 - u)
+        d, model = _linear_minimax(pt.t, pt.grad, lo, hi)
+        predicted = T - model
+        if predicted <= 1e-13 * max(T, 1.0) or float(np.max(np.abs(d))) <= tol:
+            break
+        trial = np.clip(u + d, 0.0, 1.0)
+        T_new = search.T(trial)
+        rho = (T - T_new) / predicted
+        step = float(np.max(np.abs(d)))
+        if rho >= 0.1:
+            u, T = trial, T_new
+            if rho >= 0.75 and step >= 0.9 * radius:
+                radius = min(2.0 * radius, 1.0)
+        else:
+            if predicted <= 1e-10 * max(T, 1.0) and T_new >= T - 1e-12:
+                break  # the model's decrease is at the noise level of the shooting solves
+            radius = (0.25 if T_new < math.inf else 0.1) * step
+            if radius <= tol:
+                break
+    return u, iterations
+
+
+def _scan(search: _OrderSearch, u: np.ndarray, k: int, points: int) -> np.ndarray:
+    """The best of ``points`` values of coordinate k on [0, 1] (others kept), or u."""
+    best, T_best = u, search.T(u)
+    for x in np.linspace(0.0, 1.0, points):
+        trial = u.copy()
+        trial[k] = x
+        T = search.T(trial)
+        if T < T_best:
+            best, T_best = trial, T
+    return best
+
+
+def _minimize_1d(search: _OrderSearch, tol: float) -> tuple[np.ndarray, int]:
+    """One start value: a coarse scan of ``scan_points`` values over the previous joint's
+    travel, then the trust-region search from the best scan point (at a kink it is
+    Newton's method on t_a^f = t_b^f). Returns (u, iterations)."""
+    u = _scan(search, np.array([0.5]), 0, search.config.scan_points)
+    return _local_search(search, u, tol)
+
+
+def _start_point(search: _OrderSearch) -> np.ndarray:
+    """Several start values: the best of the middle of the box, a simultaneous start and a
+    start of each joint at the previous joint's stop; optionally refined by one sweep of
+    coordinate scans."""
+    m = search.m
+    cands = [np.full(m, 0.5), np.zeros(m), np.ones(m)]
+    u = min(cands, key=search.T)
+    if search.config.coordinate_scans:
+        for k in range(m):
+            u = _scan(search, u, k, search.config.scan_points)
+    return u
+
+
+def _certify(search: _OrderSearch, u: np.ndarray, T: float, restarts: int,
+             iterations: int) -> tuple[SearchCertificate, np.ndarray | None]:
+    """Check u: stationarity of the epigraph problem, the equal-finish residual, the
+    boundary, and probes at p +- delta on every coordinate and along the linearised descent
+    direction. Returns the certificate and the fastest refuting probe (None if none)."""
+    method = "scan + trust-region SLP on the epigraph form" if search.m else "single joint: no start values"
+    p = search.p_of(u)
+    t = search.finish_times(u)
+    active = tuple(int(search.moving[i]) for i in np.flatnonzero(t >= T - ACTIVE_TOL)) if t is not None else ()
+    residual = float(np.max(T - t[t >= T - ACTIVE_TOL])) if t is not None else math.inf
+    at_bounds = tuple(f"start {k + 1}: " + ("simultaneous start" if u[k] == 0.0 else "start at the previous joint's stop")
+                      for k in range(search.m) if u[k] in (0.0, 1.0))
+    stationarity, probes = None, []
+    pt = search.gradient(u) if search.m else None
+    if pt is not None:
+        r = STATIONARITY_RADIUS
+        d, model = _linear_minimax(pt.t, pt.grad, np.maximum(-r, -u), np.minimum(r, 1.0 - u))
+        stationarity = max(T - model, 0.0) / r
+        if stationarity > STATIONARITY_TOL and np.max(np.abs(d)) > 0:
+            delta = CERTIFY_DELTA / min(abs(b - a) for a, b in search.ranges)
+            probes.append(np.clip(u + d * (delta / np.max(np.abs(d))), 0.0, 1.0))
+    for k, (a, b) in enumerate(search.ranges):
+        for sign in (-1.0, 1.0):
+            x = u[k] + sign * CERTIFY_DELTA / abs(b - a)
+            if 0.0 <= x <= 1.0:
+                trial = u.copy()
+                trial[k] = x
+                probes.append(trial)
+    gain, blocked, faster = math.inf, 0, None
+    for trial in probes:
+        value = search.T(trial)
+        blocked += value == math.inf
+        if value - T < gain:
+            gain = value - T
+            if gain < -NEIGHBOUR_TOL:
+                faster = trial
+    if not probes:
+        gain = 0.0
+    cert = SearchCertificate(method=method, stationarity=stationarity, active=active,
+                             equal_finish_residual=residual, at_bounds=at_bounds, neighbour_gain=gain,
+                             infeasible_neighbours=blocked, faster_neighbour=faster is not None,
+                             restarts=restarts, iterations=iterations)
+    return cert, faster
 
 
 def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
                    sim: Simulator | None = None) -> OrderResult:
-    """The best start values and switching values for one order."""
+    """The best start values and switching values for one order.
+
+    One start value: a coarse scan then the trust-region search (:func:`_minimize_1d`);
+    several: the trust-region search on the epigraph form from the best of a few corner
+    points (:func:`_start_point`). The result is certified (:class:`SearchCertificate`); a
+    probe that refutes the minimum restarts the search from it (``config.restarts`` times),
+    and the status is ``uncertified`` if the last one is still refuted.
+    """
     t0 = time.perf_counter()
     sim = sim or Simulator(compiled, config.shoot.simulate)
     search = _OrderSearch(compiled, order, config, sim)
-    p = [0.5 * (lo + hi) for lo, hi in search.ranges]
-    certificates = ["single joint: no start values"] if not p else []
-    for _sweep in range(config.max_sweeps if p else 0):
-        before = list(p)
-        certificates = []
-        for i in range(len(p)):
-            p[i], how = _minimize_1d(search, p, i, config.start_tol)
-            certificates.append(how)
-        if max(abs(x - y) for x, y in zip(p, before)) < 10 * config.start_tol or len(p) == 1:
+    tol = config.start_tol
+    if search.m == 0:
+        u, iterations = np.zeros(0), 0
+    elif search.m == 1:
+        u, iterations = _minimize_1d(search, tol)
+    else:
+        u, iterations = _local_search(search, _start_point(search), tol)
+    restarts = 0
+    while True:
+        T_u = search.T(u)
+        if T_u == math.inf:
             break
-    best = search.solve(tuple(p))
-    scan = tuple(sorted((k, r.T if r.feasible else math.inf) for k, r in search.cache.items()))
-    if not best.feasible:
-        return OrderResult(order=tuple(order), start_values=tuple(p), shooting=best, T=math.inf,
-                           status="infeasible", message=f"no P-control found for this order: {best.message}",
-                           certificate="", scan=scan, shoots=search.shoots, simulations=search.simulations,
+        cert, faster = _certify(search, u, T_u, restarts, iterations)
+        if faster is None or restarts >= config.restarts:
+            break
+        restarts += 1
+        u, more = _local_search(search, faster, tol)
+        iterations += more
+    p = search.p_of(u)
+    best = search.point(u).result
+    scan = tuple(sorted((k, pt.result.T if pt.t is not None else math.inf) for k, pt in search.cache.items()))
+    common = dict(order=tuple(order), start_values=tuple(float(v) for v in p), scan=scan)
+    if search.T(u) == math.inf:
+        return OrderResult(**common, shooting=best, T=math.inf, status="infeasible",
+                           message=f"no P-control found for this order: {best.message}", certificate="",
+                           shoots=search.shoots, simulations=search.simulations,
                            seconds=time.perf_counter() - t0)
-    full = shoot(compiled, order, tuple(p), config=config.shoot, simulator=sim, initial=best.switch_values)
+    full = shoot(compiled, order, p, config=config.shoot, simulator=sim, initial=best.switch_values)
     search.simulations += full.simulations
-    certificate = "; ".join(certificates) + _certify(search, p, full.T)
-    status = "optimal" if full.success and full.simulation.status is SimulationStatus.SUCCESS else "infeasible"
-    message = "minimum-time P-control for this order" if status == "optimal" else full.message
-    return OrderResult(order=tuple(order), start_values=tuple(float(v) for v in p), shooting=full, T=full.T,
-                       status=status, message=message, certificate=certificate, scan=scan,
-                       shoots=search.shoots, simulations=search.simulations, seconds=time.perf_counter() - t0)
-
-
-def _certify(search: _OrderSearch, p: list[float], T: float) -> str:
-    """Check T(p +- delta) >= T(p) on every coordinate inside the range."""
-    if not p:
-        return ""
-    worst, blocked = math.inf, 0
-    for i in range(len(p)):
-        lo, hi = sorted(search.ranges[i])
-        for d in (-CERTIFY_DELTA, CERTIFY_DELTA):
-            if lo <= p[i] + d <= hi:
-                trial = list(p)
-                trial[i] += d
-                value = search.T(trial)
-                blocked += value == math.inf
-                worst = min(worst, value - T)
-    if worst == math.inf:
-        return "; no feasible neighbour: the optimum lies on the boundary of the feasible start values"
-    verdict = "no neighbour is faster" if worst >= -1e-9 else f"a neighbour is faster by {-worst:.2e} s"
-    text = f"; T(p +- {CERTIFY_DELTA:g}) - T(p) >= {worst:.2e} s: {verdict}"
-    if blocked:
-        text += (f" ({blocked} neighbour(s) infeasible: the optimum lies on the boundary of the feasible "
-                 "start values, e.g. a holding force at its bound)")
-    return text
+    if not (full.success and full.simulation.status is SimulationStatus.SUCCESS):
+        status, message = "infeasible", full.message
+    elif cert.faster_neighbour:
+        status = "uncertified"
+        message = (f"not certified: a neighbouring start value is faster by {-cert.neighbour_gain:.2e} s "
+                   f"after {restarts} restart(s); raise SynthesisConfig.restarts or max_iterations")
+    else:
+        status, message = "optimal", "minimum-time P-control for this order"
+    return OrderResult(**common, shooting=full, T=full.T, status=status, message=message,
+                       certificate=cert.text(), shoots=search.shoots, simulations=search.simulations,
+                       seconds=time.perf_counter() - t0, checks=cert)
 
 
 def _order_worker(args):
