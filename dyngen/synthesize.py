@@ -59,7 +59,7 @@ class SynthesisConfig:
     max_iterations: int = 60
     fd_step: float = 1e-6
     restarts: int = 3
-    coordinate_scans: bool = False
+    coordinate_scans: bool = True
     shoot: ShootConfig = ShootConfig()
     workers: int = 1
 
@@ -381,7 +381,7 @@ def _local_search(search: _OrderSearch, u: np.ndarray, tol: float) -> tuple[np.n
         step = float(np.max(np.abs(d)))
         if rho >= 0.1:
             u, T = trial, T_new
-            if rho >= 0.75 and step >= 0.9 * radius:
+            if rho >= 0.5 and step >= 0.9 * radius:
                 radius = min(2.0 * radius, 1.0)
         else:
             if predicted <= 1e-10 * max(T, 1.0) and T_new >= T - 1e-12:
