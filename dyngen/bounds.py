@@ -26,8 +26,10 @@ import numpy as np
 from .shoot import ShootConfig, shoot
 from .simulate import Simulator
 
-BOUND_RTOL = 1e-6  # relative margin subtracted from d_i (shooting tol 1e-10, integrator rtol 1e-10)
-BOUND_ATOL = 1e-9  # absolute margin (s)
+BOUND_RTOL = 1e-8  # relative margin subtracted from d_i: its value in another P-control differs by
+#                    the shooting tolerance (1e-10 on F) and the integrator's (rtol 1e-10), ~1e-10 relative
+BOUND_ATOL = 1e-12  # absolute margin (s)
+PRUNE_RTOL = 2e-8  # an order is pruned when it cannot beat the best T by more than this (relative)
 
 
 @dataclass(frozen=True)
@@ -44,9 +46,11 @@ class OrderBound:
     solo_times: tuple[tuple[int, float], ...]
     reason: str
 
-    def prunes(self, best_T: float) -> bool:
-        """True when no P-control of the order can be strictly faster than ``best_T`` (s)."""
-        return self.value >= best_T
+    def prunes(self, best_T: float, rtol: float = PRUNE_RTOL) -> bool:
+        """True when no P-control of the order can be faster than ``best_T`` (s) by more
+        than ``rtol * best_T`` (the noise level of T itself; it must exceed BOUND_RTOL, or
+        the order that attains the bound could never prune the others)."""
+        return self.value >= best_T * (1.0 - rtol)
 
 
 def decoupled_joints(compiled) -> tuple[int, ...]:
