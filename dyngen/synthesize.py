@@ -217,10 +217,14 @@ class _OrderSearch:
     def u_of(self, p) -> np.ndarray:
         return np.array([(v - a) / (b - a) for v, (a, b) in zip(p, self.ranges)])
 
-    def point(self, u) -> _Point:
+    def point(self, u, guess: np.ndarray | None = None) -> _Point:
+        """The solved point at u; ``guess``: switching values to start Newton from (else
+        the prediction from the nearest solved point)."""
         key = self.p_of(u)
         if key not in self.cache:
             warm, distance = self._predict(self.u_of(key))
+            if guess is not None:
+                warm, distance = guess, math.inf
             near = warm is not None and distance <= NEAR_WARM_START
             # From a close predicted warm start Newton converges in one or two iterations;
             # a solve that needs many more is beyond the feasible set's edge (no P-control).
@@ -393,12 +397,21 @@ def _local_search(search: _OrderSearch, u: np.ndarray, tol: float) -> tuple[np.n
 
 
 def _scan(search: _OrderSearch, u: np.ndarray, k: int, points: int) -> np.ndarray:
-    """The best of ``points`` values of coordinate k on [0, 1] (others kept), or u."""
+    """The best of ``points`` values of coordinate k on [0, 1] (others kept), or u. Each
+    solve starts from the switching values extrapolated linearly from the two previous
+    scan points (secant predictor along the line)."""
     best, T_best = u, search.T(u)
+    previous: list[np.ndarray] = []
     for x in np.linspace(0.0, 1.0, points):
         trial = u.copy()
         trial[k] = x
-        T = search.T(trial)
+        guess = 2.0 * previous[-1] - previous[-2] if len(previous) >= 2 else None
+        if guess is not None:
+            lo, hi = np.minimum(search.q0, search.qf), np.maximum(search.q0, search.qf)
+            guess = np.clip(guess, lo, hi)
+        pt = search.point(trial, guess)
+        T = pt.result.T if pt.t is not None else INFEASIBLE_T
+        previous = previous + [pt.result.switch_values] if pt.t is not None else []
         if T < T_best:
             best, T_best = trial, T
     return best
