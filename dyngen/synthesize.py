@@ -1,19 +1,21 @@
 """P0-control synthesis: minimise T over start orders and start values (section 2).
 
-For each order (a permutation of the moving joints) the n-1 start values p are optimised;
-each evaluation of T(p) is one shooting solve (eq. 8), warm-started from the nearest
-solved neighbour. T = max_i t_i^f is not smooth: at the optimum two joints usually finish
-together. The 1-D search is therefore
+For each order (a permutation of the moving joints) the n-1 start values are optimised in
+normalised form u in [0, 1]^(n-1) (0: simultaneous start, 1: start at the previous joint's
+stop); each evaluation of T(u) is one shooting solve (eq. 8), warm-started from a
+first-order prediction. T = max_i t_i^f is not smooth (at the optimum joints usually
+finish together), so the search solves the epigraph form min s s.t. t_i^f(u) <= s:
 
-1. a scan of ``scan_points`` start values over the previous joint's travel (from a
-   simultaneous start to a start at its stop);
-2. around the best scan point, if the last-finishing joint changes across the bracket, the
-   equal-finish condition t_a^f(p) = t_b^f(p) is solved by Brent's method (the kink);
-   otherwise T is minimised by bounded Brent (a smooth interior or a boundary minimum);
-3. a certificate: T at p +- delta is not lower than at the optimum.
+1. start points: a scan of ``scan_points`` values (one start value), or the best of the
+   box middle and corners followed by one sweep of coordinate scans (several);
+2. trust-region sequential linear programming with finish-time gradients from the
+   implicit function theorem on the shooting equation (n_moving + m simulations each);
+   at a kink this is Newton's method on the equal-finish conditions;
+3. a certificate (:class:`SearchCertificate`): KKT residual, equal-finish residual,
+   bounds, and probes at p +- delta and along the linearised descent direction; a faster
+   probe restarts the search, and the status is ``optimal`` only if no probe is faster.
 
-With two or more start values the 1-D search runs cyclically on each coordinate until no
-coordinate improves T (coordinate descent). Joint indices are 0-based here.
+See docs/DESIGN.md section 4. Joint indices are 0-based here.
 """
 from __future__ import annotations
 
@@ -109,6 +111,8 @@ class SearchCertificate:
         return self.stationarity is not None and self.stationarity <= STATIONARITY_TOL
 
     def text(self) -> str:
+        if not self.iterations and not self.active and self.stationarity is None and self.neighbour_gain == 0.0:
+            return self.method
         parts = [self.method]
         if len(self.active) > 1:
             joints = " and ".join(str(j + 1) for j in self.active)
@@ -520,7 +524,8 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
     common = dict(order=tuple(order), start_values=tuple(float(v) for v in p), scan=scan)
     if search.T(u) == math.inf:
         return OrderResult(**common, shooting=best, T=math.inf, status="infeasible",
-                           message=f"no P-control found for this order: {best.message}", certificate="",
+                           message=f"no P-control found for this order: {best.message}",
+                           certificate=f"no valid P-control at any of the {search.shoots} start values tried",
                            shoots=search.shoots, simulations=search.simulations,
                            seconds=time.perf_counter() - t0)
     full = shoot(compiled, order, p, config=config.shoot, simulator=sim, initial=best.switch_values)
