@@ -137,7 +137,9 @@ class OrderResult:
     """The best P-control of one start order.
 
     ``certificate`` is the human-readable summary of ``checks`` (what was verified at the
-    best start values); ``status`` is ``optimal`` only when no probe refuted the minimum.
+    best start values); ``status`` is ``optimal`` only when no probe refuted the minimum,
+    ``uncertified`` for a valid P-control whose minimum a probe refuted (its T is still
+    that of a real P-control, so it competes for the P0-control), ``infeasible`` without one.
     """
 
     order: tuple[int, ...]
@@ -155,6 +157,12 @@ class OrderResult:
 
     @property
     def success(self) -> bool:
+        """A valid P-control was found (``optimal`` or ``uncertified``): its T is real."""
+        return self.status in ("optimal", "uncertified")
+
+    @property
+    def certified(self) -> bool:
+        """No certificate check refuted the minimum."""
         return self.status == "optimal"
 
     @property

@@ -115,7 +115,8 @@ def test_status_follows_the_certificate(compiled_models):
     compiled = compiled_models("polar")
     res = optimize_order(compiled, (0, 1), SynthesisConfig(max_iterations=0, restarts=0))
     assert res.checks.faster_neighbour
-    assert res.status == "uncertified" and not res.success
+    assert res.status == "uncertified" and not res.certified
+    assert res.success  # still a real P-control, with a real T
     assert "faster" in res.message
 
 
