@@ -172,3 +172,30 @@ def test_verification_refutes_a_non_optimal_start_value(compiled_models):
     assert v.status is VerificationStatus.SEARCH_NOT_OPTIMAL, v.message
     assert v.T_nlp < off.T - 1e-3
     assert abs(v.T_nlp - best.T) <= 1e-6
+
+
+def test_linear_minimax_matches_scipy_linprog():
+    """The trust-region subproblem min_d max_i (t_i + G_i d) over a box, against HiGHS."""
+    from scipy.optimize import linprog
+
+    from dyngen.synthesize import _linear_minimax
+
+    rng = np.random.default_rng(7)
+    for trial in range(400):
+        m, k = int(rng.integers(1, 6)), int(rng.integers(1, 8))
+        t = rng.random(k) * rng.choice([1e-6, 1.0, 10.0])
+        G = rng.standard_normal((k, m)) * rng.choice([1e-3, 1.0, 100.0])
+        if trial % 5 == 0:
+            G[:, rng.integers(m)] = 0.0
+        r = rng.choice([1e-6, 1e-3, 0.25, 1.0])
+        u = rng.choice([0.0, 0.5, 1.0], m) if trial % 3 == 0 else rng.random(m)
+        lo, hi = np.maximum(-r, -u), np.minimum(r, 1.0 - u)
+        d, value = _linear_minimax(t, G, lo, hi)
+        assert np.all(d >= lo) and np.all(d <= hi)
+        assert abs(value - np.max(t + G @ d)) < 1e-15 * max(1.0, abs(value))
+        c = np.zeros(m + 1)
+        c[-1] = 1.0
+        ref = linprog(c, A_ub=np.hstack([G, -np.ones((k, 1))]), b_ub=-t,
+                      bounds=list(zip(lo, hi)) + [(None, None)], method="highs")
+        ref_value = float(np.max(t + G @ np.clip(ref.x[:m], lo, hi)))  # HiGHS's s is feasible to 1e-7 only
+        assert value <= ref_value + 1e-12 * max(1.0, abs(ref_value)), (trial, value, ref_value)
