@@ -37,6 +37,7 @@ ACTIVE_TOL = 1e-6  # joints finishing within this of T (s) count as finishing la
 STATIONARITY_TOL = 1e-6  # KKT: largest linearised descent (s per unit normalised start value)
 STATIONARITY_RADIUS = 1e-3  # trust radius (normalised) of the stationarity LP
 NEAR_WARM_START = 0.02  # max-norm distance in u of a first-order warm start counted as close
+SCAN_TOL = 1e-5  # Newton tolerance (rad or m) of the scans that only choose start points
 NEAR_ITERATIONS = 12  # Newton iterations allowed from a close warm start
 _SUCCESS_CODES = (0,)  # Simulator.final status codes usable for finite differences
 
@@ -218,6 +219,7 @@ class _OrderSearch:
         self.travel = (self.qf - self.q0)[self.moving]
         self.m = len(self.ranges)
         self.cache: dict[tuple[float, ...], _Point] = {}
+        self.coarse: dict[tuple[float, ...], ShootingResult] = {}  # scans, solved to SCAN_TOL
         self.shoots = 0
         self.simulations = 0
 
@@ -237,6 +239,8 @@ class _OrderSearch:
             warm, distance = self._predict(self.u_of(key))
             if guess is not None:
                 warm, distance = guess, math.inf
+            if key in self.coarse and self.coarse[key].feasible:  # solved to SCAN_TOL already
+                warm, distance = self.coarse[key].switch_values, 0.0
             near = warm is not None and distance <= NEAR_WARM_START
             # From a close predicted warm start Newton converges in one or two iterations;
             # a solve that needs many more is beyond the feasible set's edge (no P-control).
@@ -254,6 +258,28 @@ class _OrderSearch:
             self.simulations += res.simulations
             self.cache[key] = _Point(res, t if res.feasible else None)
         return self.cache[key]
+
+    def coarse_T(self, u, guess: np.ndarray | None = None) -> tuple[float, np.ndarray | None]:
+        """T(u) (s) from a shooting solve to ``SCAN_TOL`` only (for choosing start points):
+        (T, switching values), (inf, None) where infeasible. A precise solve at u, if any,
+        is used instead; a coarse solve warm-starts a later precise one."""
+        key = self.p_of(u)
+        if key in self.cache:
+            pt = self.cache[key]
+            return (pt.result.T, pt.result.switch_values) if pt.t is not None else (INFEASIBLE_T, None)
+        if key not in self.coarse:
+            if guess is None:
+                guess, _ = self._predict(self.u_of(key))
+            config = self.config.shoot
+            if config.method == "newton" and config.tol is not None:
+                config = replace(config, tol=max(config.tol, SCAN_TOL))
+            res = shoot(self.compiled, self.order, key, config=config, simulator=self.sim, initial=guess,
+                        full_result=False)
+            self.shoots += 1
+            self.simulations += res.simulations
+            self.coarse[key] = res
+        res = self.coarse[key]
+        return (res.T, res.switch_values) if res.feasible else (INFEASIBLE_T, None)
 
     def _predict(self, u: np.ndarray) -> tuple[np.ndarray | None, float]:
         """Switching values predicted from the nearest solved point (first order if its
@@ -445,21 +471,18 @@ def _local_search(search: _OrderSearch, u: np.ndarray, tol: float) -> tuple[np.n
 
 
 def _scan(search: _OrderSearch, u: np.ndarray, k: int, points: int) -> np.ndarray:
-    """The best of ``points`` values of coordinate k on [0, 1] (others kept), or u. Each
-    solve starts from the switching values extrapolated linearly from the two previous
-    scan points (secant predictor along the line)."""
-    best, T_best = u, search.T(u)
+    """The best of ``points`` values of coordinate k on [0, 1] (others kept), or u, by
+    coarse solves (:meth:`_OrderSearch.coarse_T`). Each solve starts from the switching
+    values extrapolated linearly from the two previous scan points (secant predictor)."""
+    best, (T_best, _) = u, search.coarse_T(u)
     previous: list[np.ndarray] = []
+    lo, hi = np.minimum(search.q0, search.qf), np.maximum(search.q0, search.qf)
     for x in np.linspace(0.0, 1.0, points):
         trial = u.copy()
         trial[k] = x
-        guess = 2.0 * previous[-1] - previous[-2] if len(previous) >= 2 else None
-        if guess is not None:
-            lo, hi = np.minimum(search.q0, search.qf), np.maximum(search.q0, search.qf)
-            guess = np.clip(guess, lo, hi)
-        pt = search.point(trial, guess)
-        T = pt.result.T if pt.t is not None else INFEASIBLE_T
-        previous = previous + [pt.result.switch_values] if pt.t is not None else []
+        guess = np.clip(2.0 * previous[-1] - previous[-2], lo, hi) if len(previous) >= 2 else None
+        T, switch = search.coarse_T(trial, guess)
+        previous = previous + [switch] if switch is not None else []
         if T < T_best:
             best, T_best = trial, T
     return best
@@ -479,7 +502,7 @@ def _start_point(search: _OrderSearch) -> np.ndarray:
     coordinate scans."""
     m = search.m
     cands = [np.full(m, 0.5), np.zeros(m), np.ones(m)]
-    u = min(cands, key=search.T)
+    u = min(cands, key=lambda c: search.coarse_T(c)[0])
     if search.config.coordinate_scans:
         for k in range(m):
             u = _scan(search, u, k, search.config.scan_points)
@@ -564,7 +587,9 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
         iterations += more
     p = search.p_of(u)
     best = search.point(u).result
-    scan = tuple(sorted((k, pt.result.T if pt.t is not None else math.inf) for k, pt in search.cache.items()))
+    scan = {k: (r.T if r.feasible else math.inf) for k, r in search.coarse.items()}
+    scan.update({k: (pt.result.T if pt.t is not None else math.inf) for k, pt in search.cache.items()})
+    scan = tuple(sorted(scan.items()))
     common = dict(order=tuple(order), start_values=tuple(float(v) for v in p), scan=scan)
     if search.T(u) == math.inf:
         return OrderResult(**common, shooting=best, T=math.inf, status="infeasible",
