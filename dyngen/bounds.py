@@ -85,8 +85,22 @@ def solo_time(compiled, joint: int, *, config: ShootConfig = ShootConfig()) -> f
     return float(res.T) if res.feasible else None
 
 
+def decoupled_solo_times(compiled, *, config: ShootConfig = ShootConfig()) -> tuple[tuple[int, float], ...]:
+    """(joint, d_i in s) of every decoupled moving joint whose solo motion exists: the data
+    of :func:`order_lower_bound`, to compute once and pass for many orders."""
+    model = compiled.model
+    moving = np.flatnonzero(np.asarray(model.task.target) != np.asarray(model.task.start))
+    out = []
+    for i in decoupled_joints(compiled):
+        if i in moving:
+            d = solo_time(compiled, i, config=config)
+            if d is not None:
+                out.append((i, d))
+    return tuple(out)
+
+
 def order_lower_bound(compiled, order, *, config: ShootConfig = ShootConfig(),
-                      _solo: dict | None = None) -> OrderBound:
+                      solo_times: tuple[tuple[int, float], ...] | None = None) -> OrderBound:
     """A valid lower bound on T of every P-control of ``order`` (module docstring).
 
     Parameters
@@ -96,13 +110,14 @@ def order_lower_bound(compiled, order, *, config: ShootConfig = ShootConfig(),
         0-based start order of the moving joints.
     config : ShootConfig
         Shooting and integrator settings of the solo solves.
+    solo_times : tuple, optional
+        :func:`decoupled_solo_times` of the model, computed once for many orders.
 
     Returns
     -------
     OrderBound
         ``value`` = max_i d_i (1 - BOUND_RTOL) - BOUND_ATOL over the decoupled moving
-        joints, 0 without one. The value is the same for every order; callers that bound
-        many orders may compute it once.
+        joints, 0 without one. The value is the same for every order.
     """
     order = tuple(int(k) for k in order)
     moving = set(int(i) for i in np.flatnonzero(np.asarray(compiled.model.task.target)
@@ -110,12 +125,7 @@ def order_lower_bound(compiled, order, *, config: ShootConfig = ShootConfig(),
     if set(order) != moving or len(order) != len(moving):
         raise ValueError(f"`order` {tuple(k + 1 for k in order)} must be a permutation of the moving "
                          f"joints {tuple(k + 1 for k in sorted(moving))} (joints numbered from 1)")
-    solo = []
-    for i in decoupled_joints(compiled):
-        if i in moving:
-            d = solo_time(compiled, i, config=config)
-            if d is not None:
-                solo.append((i, d))
+    solo = decoupled_solo_times(compiled, config=config) if solo_times is None else tuple(solo_times)
     if not solo:
         return OrderBound(order, 0.0, (), "no decoupled moving joint: no bound beyond T >= 0")
     joint, d = max(solo, key=lambda item: item[1])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from dyngen.bounds import decoupled_joints, order_lower_bound
+from dyngen.bounds import decoupled_joints, decoupled_solo_times, order_lower_bound
 from dyngen.build import build_model
 from dyngen.model import load_model
 from dyngen.shoot import shoot
@@ -136,9 +136,10 @@ def test_lower_bound_of_a_decoupled_joint_is_its_closed_form_time(compiled_model
 
 def test_lower_bound_holds_on_exhaustive_grids_and_prunes_a_dominated_task(compiled_models):
     compiled = compiled_models("cylindrical")
+    solo = decoupled_solo_times(compiled)
     for order in all_orders(compiled.model):
         grid, _ = _grid(compiled, order, 7)
-        assert order_lower_bound(compiled, order).value <= grid.min()
+        assert order_lower_bound(compiled, order, solo_times=solo).value <= grid.min()
     # q3 travels 0.9 m with bounds +-4060 N (67 N above its weight): it takes 3.3 s, longer
     # than joints 1 and 2 need even when they start together, so every order's optimum is
     # the bound: the first order's result prunes all others.
