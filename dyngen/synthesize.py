@@ -32,7 +32,7 @@ from .simulate import SimulationStatus, Simulator
 
 INFEASIBLE_T = math.inf  # T where no valid P-control exists (s)
 CERTIFY_DELTA = 1e-6  # start-value offset (units of the previous joint) of the neighbour probes
-NEIGHBOUR_TOL = 1e-9  # a neighbour faster by more than this (s) refutes a minimum
+NEIGHBOUR_TOL = 1e-9  # a neighbour faster by more than this times max(1, T/s) refutes a minimum (s)
 ACTIVE_TOL = 1e-6  # joints finishing within this of T (s) count as finishing last
 STATIONARITY_TOL = 1e-6  # KKT: largest linearised descent (s per unit normalised start value)
 STATIONARITY_RADIUS = 1e-3  # trust radius (normalised) of the stationarity LP
@@ -93,7 +93,7 @@ class SearchCertificate:
     an end of their range. ``neighbour_gain``: min over the probes p +- delta e_k (and along
     the linearised descent direction) of T(probe) - T(p) (s; inf if no probe was feasible);
     ``infeasible_neighbours``: probes without a valid P-control. ``faster_neighbour``: a
-    probe was faster by more than ``NEIGHBOUR_TOL``: the point is not a minimum.
+    probe was faster by more than ``NEIGHBOUR_TOL`` max(1, T): the point is not a minimum.
     """
 
     method: str
@@ -543,7 +543,7 @@ def _certify(search: _OrderSearch, u: np.ndarray, T: float, restarts: int,
         blocked += value == math.inf
         if value - T < gain:
             gain = value - T
-            if gain < -NEIGHBOUR_TOL:
+            if gain < -NEIGHBOUR_TOL * max(1.0, T):
                 faster = trial
     if not probes:
         gain = 0.0
