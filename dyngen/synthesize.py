@@ -111,6 +111,16 @@ class SearchCertificate:
     def kkt(self) -> bool:
         return self.stationarity is not None and self.stationarity <= STATIONARITY_TOL
 
+    def to_dict(self) -> dict:
+        """JSON form (joints numbered from 1; inf as None)."""
+        finite = lambda x: None if x is None or not math.isfinite(x) else float(x)  # noqa: E731
+        return {"method": self.method, "kkt_residual": finite(self.stationarity), "kkt": self.kkt,
+                "active_joints": [j + 1 for j in self.active],
+                "equal_finish_residual": finite(self.equal_finish_residual), "at_bounds": list(self.at_bounds),
+                "neighbour_gain": finite(self.neighbour_gain), "infeasible_neighbours": self.infeasible_neighbours,
+                "faster_neighbour": self.faster_neighbour, "restarts": self.restarts,
+                "iterations": self.iterations}
+
     def text(self) -> str:
         if not self.iterations and not self.active and self.stationarity is None and self.neighbour_gain == 0.0:
             return self.method

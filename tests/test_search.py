@@ -107,6 +107,8 @@ def test_polar_optimum_is_the_equal_finish_root(compiled_models):
     checks = res.checks
     assert checks.active == (0, 1) and checks.equal_finish_residual < 1e-9
     assert checks.kkt and not checks.faster_neighbour and checks.neighbour_gain > 0
+    doc = checks.to_dict()
+    assert doc["active_joints"] == [1, 2] and doc["kkt"] and not doc["faster_neighbour"]
 
 
 def test_status_follows_the_certificate(compiled_models):
