@@ -181,7 +181,7 @@ def test_linear_minimax_matches_scipy_linprog():
     """The trust-region subproblem min_d max_i (t_i + G_i d) over a box, against HiGHS."""
     from scipy.optimize import linprog
 
-    from dyngen.synthesize import _linear_minimax
+    from dyngen.minimax import linear_minimax as _linear_minimax
 
     rng = np.random.default_rng(7)
     for trial in range(400):
