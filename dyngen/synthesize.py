@@ -19,6 +19,7 @@ See docs/DESIGN.md section 4. Joint indices are 0-based here.
 """
 from __future__ import annotations
 
+import enum
 import itertools
 import math
 import time
@@ -40,7 +41,6 @@ STATIONARITY_RADIUS = 1e-3  # trust radius (normalised) of the stationarity LP
 NEAR_WARM_START = 0.02  # max-norm distance in u of a first-order warm start counted as close
 SCAN_TOL = 1e-5  # Newton tolerance (rad or m) of the scans that only choose start points
 NEAR_ITERATIONS = 12  # Newton iterations allowed from a close warm start
-_SUCCESS_CODES = (0,)  # Simulator.final status codes usable for finite differences
 
 
 @dataclass(frozen=True)
@@ -144,6 +144,25 @@ class SearchCertificate:
         return "; ".join(parts)
 
 
+class OrderStatus(enum.Enum):
+    """Outcome of the search over one order; the value is the fix-it message, and
+    :attr:`label` (``optimal``, ``uncertified``, ``infeasible``) the string of the JSON and
+    the tables."""
+
+    OPTIMAL = "minimum-time P-control for this order (see the certificate)"
+    UNCERTIFIED = ("a valid P-control, but a certificate probe found a faster neighbour: not a "
+                   "certified minimum; raise SynthesisConfig.restarts or max_iterations")
+    INFEASIBLE = ("no valid P-control found for this order (no shooting solution, or a holding "
+                  "force outside its bounds); try another order, other bounds, or a looser tol")
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+    def __str__(self) -> str:
+        return self.label
+
+
 @dataclass(frozen=True)
 class OrderResult:
     """The best P-control of one start order.
@@ -158,7 +177,7 @@ class OrderResult:
     start_values: tuple[float, ...]
     shooting: ShootingResult | None
     T: float
-    status: str
+    status: OrderStatus
     message: str
     certificate: str
     scan: tuple[tuple[tuple[float, ...], float], ...]
@@ -170,12 +189,12 @@ class OrderResult:
     @property
     def success(self) -> bool:
         """A valid P-control was found (``optimal`` or ``uncertified``): its T is real."""
-        return self.status in ("optimal", "uncertified")
+        return self.status in (OrderStatus.OPTIMAL, OrderStatus.UNCERTIFIED)
 
     @property
     def certified(self) -> bool:
         """No certificate check refuted the minimum."""
-        return self.status == "optimal"
+        return self.status is OrderStatus.OPTIMAL
 
     @property
     def switch_values(self) -> np.ndarray | None:
@@ -201,6 +220,8 @@ def moving_joints(model) -> tuple[int, ...]:
 
 
 def all_orders(model) -> tuple[tuple[int, ...], ...]:
+    """Every order as a tuple (small searches only; the search itself generates them lazily,
+    :func:`dyngen.campaign.iter_orders`)."""
     return tuple(itertools.permutations(moving_joints(model)))
 
 
@@ -215,6 +236,21 @@ class _Point:
     sens: np.ndarray | None = None  # dq^s/du on the moving joints, (moving, m)
 
 
+class _Recorder:
+    """A simulator that keeps the last :class:`FinalState` (shoot()'s last simulation is
+    its solution's, whose finish times the search needs); everything else is delegated."""
+
+    def __init__(self, sim):
+        self.sim, self.last = sim, None
+
+    def final(self, order, start_values, switch_values):
+        self.last = self.sim.final(order, start_values, switch_values)
+        return self.last
+
+    def __getattr__(self, name):
+        return getattr(self.sim, name)
+
+
 class _OrderSearch:
     """T(u) for one order in normalised start values u in [0, 1]^m, memoised, with
     predicted warm starts, finish-time gradients by the implicit function theorem, and
@@ -222,7 +258,8 @@ class _OrderSearch:
     p_k = q^0 + u_k (q^f - q^0) of joint order[k]."""
 
     def __init__(self, compiled, order, config: SynthesisConfig, sim: Simulator):
-        self.compiled, self.order, self.config, self.sim = compiled, tuple(order), config, sim
+        self.compiled, self.order, self.config = compiled, tuple(order), config
+        self.sim = _Recorder(sim)
         self.q0 = np.asarray(compiled.model.task.start, float)
         self.qf = np.asarray(compiled.model.task.target, float)
         self.ranges = [(float(self.q0[k]), float(self.qf[k])) for k in self.order[:-1]]  # (q^0, q^f) of order[k]
@@ -259,12 +296,12 @@ class _OrderSearch:
                                                                    NEAR_ITERATIONS)) if near else self.config.shoot
             res = shoot(self.compiled, self.order, key, config=config, simulator=self.sim,
                         initial=warm, full_result=False)
-            t = self.sim.t_stop[self.moving].copy()  # the last simulation of shoot() is the solution's
+            t = self.sim.last.t_stop[self.moving].copy()  # the last simulation of shoot() is the solution's
             if not res.success and warm is not None and not near:  # a poor warm start: retry from the default guess
                 self.simulations += res.simulations
                 res = shoot(self.compiled, self.order, key, config=self.config.shoot, simulator=self.sim,
                             full_result=False)
-                t = self.sim.t_stop[self.moving].copy()
+                t = self.sim.last.t_stop[self.moving].copy()
             self.shoots += 1
             self.simulations += res.simulations
             self.cache[key] = _Point(res, t if res.feasible else None)
@@ -368,11 +405,12 @@ class _OrderSearch:
 
     def _difference(self, p, s, step, F0, t0):
         self.simulations += 1
-        status, F, _T = self.sim.final(self.order, p, s)
-        if status not in _SUCCESS_CODES:
+        state = self.sim.final(self.order, p, s)
+        F = state.F
+        if state.status is not SimulationStatus.SUCCESS:
             return None
         dF = ((F[self.moving] - self.qf[self.moving]) / self.travel - F0) / step
-        dt = (self.sim.t_stop[self.moving] - t0) / step
+        dt = (state.t_stop[self.moving] - t0) / step
         return (dF, dt) if np.all(np.isfinite(dF)) and np.all(np.isfinite(dt)) else None
 
     def finish_times(self, u) -> np.ndarray | None:
@@ -540,7 +578,7 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
     scan = tuple(sorted(scan.items()))
     common = dict(order=tuple(order), start_values=tuple(float(v) for v in p), scan=scan)
     if search.T(u) == math.inf:
-        return OrderResult(**common, shooting=best, T=math.inf, status="infeasible",
+        return OrderResult(**common, shooting=best, T=math.inf, status=OrderStatus.INFEASIBLE,
                            message=f"no P-control found for this order: {best.message}",
                            certificate=f"no valid P-control at any of the {search.shoots} start values tried",
                            shoots=search.shoots, simulations=search.simulations,
@@ -548,51 +586,28 @@ def optimize_order(compiled, order, config: SynthesisConfig = SynthesisConfig(),
     full = shoot(compiled, order, p, config=config.shoot, simulator=sim, initial=best.switch_values)
     search.simulations += full.simulations
     if not (full.success and full.simulation.status is SimulationStatus.SUCCESS):
-        status, message = "infeasible", full.message
+        status, message = OrderStatus.INFEASIBLE, full.message
     elif cert.faster_neighbour:
-        status = "uncertified"
+        status = OrderStatus.UNCERTIFIED
         message = (f"not certified: a neighbouring start value is faster by {-cert.neighbour_gain:.2e} s "
                    f"after {restarts} restart(s); raise SynthesisConfig.restarts or max_iterations")
     else:
-        status, message = "optimal", "minimum-time P-control for this order"
+        status, message = OrderStatus.OPTIMAL, "minimum-time P-control for this order"
     return OrderResult(**common, shooting=full, T=full.T, status=status, message=message,
                        certificate=cert.text(), shoots=search.shoots, simulations=search.simulations,
                        seconds=time.perf_counter() - t0, checks=cert)
 
 
-def _order_worker(args):
-    model, order, config = args
-    from .build import build_model
-
-    return optimize_order(build_model(model), order, config)
-
-
-def synthesize(compiled, *, config: SynthesisConfig = SynthesisConfig(), progress=None) -> SynthesisResult:
+def synthesize(compiled, *, config: SynthesisConfig = SynthesisConfig(), progress=None, campaign=None):
     """The P0-control: the minimum-time P-control over orders and start values.
 
     ``progress(done, total, order_result)`` is called after each order. With
-    ``config.workers > 1`` orders run in parallel processes.
+    ``config.workers > 1`` orders run in parallel processes. ``campaign``
+    (:class:`dyngen.campaign.CampaignConfig`) sets limits, output streams, resume and Dask;
+    the search itself is :func:`dyngen.campaign.run_search`, which returns a
+    :class:`dyngen.campaign.CampaignResult` (a :class:`SynthesisResult` with ``status``,
+    ``orders_done`` and ``orders_total``).
     """
-    t0 = time.perf_counter()
-    orders = config.orders or all_orders(compiled.model)
-    results: list[OrderResult] = []
-    if config.workers > 1 and len(orders) > 1:
-        from concurrent.futures import ProcessPoolExecutor
+    from .campaign import CampaignConfig, run_search
 
-        with ProcessPoolExecutor(max_workers=config.workers) as pool:
-            jobs = [(compiled.model, order, config) for order in orders]
-            for k, res in enumerate(pool.map(_order_worker, jobs)):
-                results.append(res)
-                if progress:
-                    progress(k + 1, len(orders), res)
-    else:
-        sim = Simulator(compiled, config.shoot.simulate)
-        for k, order in enumerate(orders):
-            res = optimize_order(compiled, order, config, sim)
-            results.append(res)
-            if progress:
-                progress(k + 1, len(orders), res)
-    feasible = [r for r in results if r.success]
-    best = min(feasible, key=lambda r: r.T) if feasible else None
-    return SynthesisResult(best=best, orders=tuple(results), simulations=sum(r.simulations for r in results),
-                           seconds=time.perf_counter() - t0)
+    return run_search(compiled, config, campaign or CampaignConfig(), progress)

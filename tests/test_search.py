@@ -14,7 +14,7 @@ from dyngen.build import build_model
 from dyngen.model import load_model
 from dyngen.shoot import shoot
 from dyngen.simulate import PControl, Simulator, simulate
-from dyngen.synthesize import SynthesisConfig, _OrderSearch, all_orders, optimize_order
+from dyngen.synthesize import OrderStatus, SynthesisConfig, _OrderSearch, all_orders, optimize_order
 from dyngen.verify import VerificationStatus, verify_best
 
 WRIST3 = """
@@ -63,7 +63,7 @@ def _check_against_grid(compiled, points):
         grid, search = _grid(compiled, order, points)
         if not np.isfinite(grid).any():
             continue
-        assert res.status == "optimal", (order, res.message, res.certificate)
+        assert res.status is OrderStatus.OPTIMAL, (order, res.message, res.certificate)
         # no grid point is faster than the search's optimum (each grid point is a real P-control)
         assert res.T <= grid.min() + 1e-9, (order, res.T, grid.min())
         # the optimum is a real P-control: an independent simulation of it gives the same T and q^f
@@ -93,14 +93,14 @@ def test_polar_optimum_is_the_equal_finish_root(compiled_models):
 
     def gap(p):
         res = shoot(compiled, (0, 1), (p,), simulator=sim, full_result=False)
-        stops = sim.t_stop.copy()
         assert res.feasible
+        stops = sim.final((0, 1), (p,), res.switch_values).t_stop
         return stops[0] - stops[1]
 
     p_ref = brentq(gap, 0.9, 1.1, xtol=1e-13, rtol=1e-15)
     T_ref = shoot(compiled, (0, 1), (p_ref,), simulator=sim).T
     res = optimize_order(compiled, (0, 1), SynthesisConfig(), sim)
-    assert res.status == "optimal"
+    assert res.status is OrderStatus.OPTIMAL
     assert abs(res.start_values[0] - p_ref) < 1e-9
     assert abs(res.T - T_ref) < 1e-9
     assert abs(res.T - 2.1147) < 5e-5 and abs(res.start_values[0] - 1.0005) < 5e-5
@@ -117,7 +117,7 @@ def test_status_follows_the_certificate(compiled_models):
     compiled = compiled_models("polar")
     res = optimize_order(compiled, (0, 1), SynthesisConfig(max_iterations=0, restarts=0))
     assert res.checks.faster_neighbour
-    assert res.status == "uncertified" and not res.certified
+    assert res.status is OrderStatus.UNCERTIFIED and not res.certified
     assert res.success  # still a real P-control, with a real T
     assert "faster" in res.message
 
@@ -152,7 +152,7 @@ def test_lower_bound_holds_on_exhaustive_grids_and_prunes_a_dominated_task(compi
     bound = order_lower_bound(dominated, (0, 1, 2))
     for order in all_orders(slow)[:3]:
         res = optimize_order(dominated, order, SynthesisConfig())
-        assert res.status == "optimal"
+        assert res.status is OrderStatus.OPTIMAL
         assert bound.value <= res.T <= bound.value + 2e-8 * res.T
         assert bound.prunes(res.T)
     assert not order_lower_bound(compiled, (0, 1, 2)).prunes(2.1147)
