@@ -229,7 +229,8 @@ def test_resume_of_another_search_is_a_one_line_error(cylindrical_reference, tmp
     compiled, _ = cylindrical_reference
     stream = tmp_path / "run.jsonl"
     run_search(compiled, FAST, CampaignConfig(stream=stream), progress=interrupt_after(1))
-    with pytest.raises(CampaignError, match=r"settings\.scan_points is 11 in the file, 21 here"):
+    default = SynthesisConfig().scan_points
+    with pytest.raises(CampaignError, match=rf"settings\.scan_points is 11 in the file, {default} here"):
         run_search(compiled, SynthesisConfig(), CampaignConfig(resume=stream))
     with pytest.raises(CampaignError, match="another model"):
         run_search(compiled_models("polar"), FAST, CampaignConfig(resume=stream))
