@@ -12,7 +12,7 @@ equation). Its duration d_i is fixed, it starts at tau_i >= 0 and T >= t_i^f = t
 :func:`order_lower_bound` returns max_i d_i over the decoupled moving joints (minus a margin
 for the shooting and integration tolerances), or 0 without a decoupled joint. The bound
 is the same for every order: once the best T found reaches it, no remaining order can be
-strictly faster and the search over orders can stop (docs/DESIGN.md, "Search").
+strictly faster and the search over orders can stop (docs/DESIGN.md section 6).
 
 Joint indices are 0-based here.
 """

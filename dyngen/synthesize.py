@@ -15,7 +15,7 @@ finish together), so the search solves the epigraph form min s s.t. t_i^f(u) <= 
    bounds, and probes at p +- delta and along the linearised descent direction; a faster
    probe restarts the search, and the status is ``optimal`` only if no probe is faster.
 
-See docs/DESIGN.md section 4. Joint indices are 0-based here.
+See docs/DESIGN.md section 6. Joint indices are 0-based here.
 """
 from __future__ import annotations
 
