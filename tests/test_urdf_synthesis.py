@@ -16,6 +16,7 @@ from test_urdf_pinocchio import ROBOTS, needs_robots, pinocchio_model  # noqa: E
 LOCK = ["wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
 START, TARGET = [0.0, -1.0, 1.0], [0.5, -0.6, 0.7]
 TOL = 1e-8
+EVENT_RESOLUTION = 1e-9  # s
 
 
 class PControlReplay:
@@ -93,7 +94,11 @@ class PControlReplay:
             hits = [(te[0], k) for k, te in enumerate(sol.t_events) if len(te)]
             assert hits, "no event before t_max"
             t_event, k = min(hits)
-            for ts in np.linspace(t, t_event, 41):  # holding forces along the phase
+            # Holding forces along the phase. A phase shorter than EVENT_RESOLUTION lies between
+            # near-simultaneous events (joints of an equal-finish optimum stopping within
+            # 1e-11 s): which of them stops first is below both integrators' resolution, so
+            # neither order can be checked against the other there.
+            for ts in np.linspace(t, t_event, 41) if t_event - t > EVENT_RESOLUTION else ():
                 y = sol.sol(ts) if ts < t_event else sol.y_events[k][0]
                 _, tau = self.accelerations(y[:n], y[n:], moving, regime)
                 holding = np.maximum(holding, np.where(moving, 0.0, np.abs(tau)))
