@@ -1,49 +1,95 @@
-"""Compile a model's generated C into a shared library, cached by content hash.
+"""Compile a model into a shared library, cached by the model's content (:mod:`dyngen.cache`).
 
-The cache directory is ``$DYNGEN_CACHE_DIR`` or ``~/.cache/dyngen``. A library is keyed by
-the sha256 of its sources, the compiler command and the generator version; an unchanged
-model is never rebuilt. Builds go to a temporary file in the cache directory and are moved
-into place with an atomic rename, so concurrent builds of one model all end with a correct
-library. Without a C compiler, :func:`compile_model` returns a model whose ``library`` is
-None and callers fall back to CasADi's in-process evaluation.
+The cache directory is ``$DYNGEN_CACHE_DIR`` or ``~/.cache/dyngen`` (absolute; a private
+temporary cache, with a one-line warning, when it cannot be written). A known model is
+loaded from its cache entry without any derivation, code generation or CasADi function
+construction: :class:`CompiledModel` computes ``eom``, ``functions`` and ``sources`` on
+first access. Every library is verified before it is loaded (:func:`load_library`: the
+sha256 recorded at build time, and the model key compiled into it); a damaged library is
+rebuilt, never loaded. The C compiler runs in its own process group under a time budget
+and never outlives dyngen. Without a C compiler, :func:`build_model` returns a model whose
+``library`` is None and callers fall back to CasADi's in-process evaluation.
 """
 from __future__ import annotations
 
-import hashlib
+import ctypes
+import dataclasses
+import errno
 import logging
+import math
 import os
+import re
 import shlex
 import shutil
+import signal
 import subprocess
-import tempfile
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
-from .codegen import GENERATOR_VERSION, GeneratedSources, casadi_functions, generate
-from .derive import EquationsOfMotion, derive
-from .errors import CompileError
-from .functions import ModelFunctions
+from . import cache
+from .errors import CompileError, ModelError
 from .model import ManipulatorModel
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .codegen import GeneratedSources
+    from .derive import EquationsOfMotion, PrintedEquations
+    from .functions import ModelFunctions
 
 logger = logging.getLogger(__name__)
 
 CFLAGS = ("-O3", "-march=x86-64-v2", "-fPIC", "-shared", "-fno-math-errno")
+COMPILE_TIMEOUT = 300.0  # s; $DYNGEN_COMPILE_TIMEOUT or CompileConfig.timeout override it
+LARGE_CODE_BYTES = 4_000_000  # generated C above this is compiled with -O1
+_FIELD_OF_METHOD = {"lagrange": "[energy].kinetic", "equations": "[equations].mass_matrix",
+                    "recursive": "[serial_arm]"}
 
 
 @dataclass(frozen=True)
 class CompileConfig:
-    """C compiler settings; ``compiler`` None means ``$CC`` or ``cc``."""
+    """C compiler settings.
+
+    ``compiler`` None means ``$CC`` or ``cc``; ``cache_dir`` None means
+    ``$DYNGEN_CACHE_DIR`` or ``~/.cache/dyngen``; ``timeout`` (s) None means
+    ``$DYNGEN_COMPILE_TIMEOUT`` or 300 s; generated C larger than ``large_code_bytes`` is
+    compiled with ``-O1`` instead of ``-O2``/``-O3``.
+    """
 
     compiler: str | None = None
     cflags: tuple[str, ...] = CFLAGS
     cache_dir: Path | None = None
+    timeout: float | None = None
+    large_code_bytes: int = LARGE_CODE_BYTES
+
+    def __post_init__(self):
+        if self.timeout is not None and not (isinstance(self.timeout, (int, float)) and 0 < self.timeout < math.inf):
+            raise CompileError(f"CompileConfig.timeout: expected seconds > 0, got {self.timeout!r}")
+        if not isinstance(self.large_code_bytes, int) or self.large_code_bytes <= 0:
+            raise CompileError(f"CompileConfig.large_code_bytes: expected bytes > 0, got {self.large_code_bytes!r}")
+
+    def compile_timeout(self) -> tuple[float, str]:
+        """(budget in s, where it was set)."""
+        if self.timeout is not None:
+            return float(self.timeout), "CompileConfig.timeout"
+        text = os.environ.get("DYNGEN_COMPILE_TIMEOUT", "")
+        if not text:
+            return COMPILE_TIMEOUT, "the default"
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not 0 < value < math.inf:
+            raise CompileError(f"DYNGEN_COMPILE_TIMEOUT: expected seconds > 0, got {text!r}")
+        return value, "DYNGEN_COMPILE_TIMEOUT"
 
 
 @dataclass(frozen=True)
 class StageTimings:
-    """Seconds spent in each stage of :func:`build_model`."""
+    """Seconds spent in each stage of :func:`build_model` (``compile`` is the load time of a
+    cached library)."""
 
     derive: float = 0.0
     functions: float = 0.0
@@ -56,25 +102,92 @@ class StageTimings:
                 "compile": self.compile, "cached": self.cached}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CompiledModel:
-    """A model ready to simulate: equations, CasADi functions, generated sources, library.
+    """A model ready to simulate: library, and (computed on first access) equations, CasADi
+    functions and generated sources.
 
     ``library`` is the path of the shared library, or None when no C compiler was found
-    (``fallback_reason`` says why).
+    (``fallback_reason`` says why); load it only with :func:`load_library`. ``key`` is the
+    model's cache key, ``entry`` the cache entry directory and ``manifest`` its manifest.
     """
 
     model: ManipulatorModel
-    eom: EquationsOfMotion
-    functions: ModelFunctions
-    sources: GeneratedSources
     library: Path | None
     timings: StageTimings = field(default_factory=StageTimings)
     fallback_reason: str = ""
+    key: str = ""
+    entry: Path | None = None
+    config: CompileConfig = field(default_factory=CompileConfig, repr=False)
+    _lazy: dict = field(default_factory=dict, repr=False)
 
     @property
     def n(self) -> int:
         return self.model.n
+
+    @property
+    def manifest(self) -> dict:
+        return self._lazy.get("manifest", {})
+
+    @property
+    def eom(self) -> EquationsOfMotion:
+        """The equations of motion (derived on first access when loaded from the cache)."""
+        if "eom" not in self._lazy:
+            from .derive import derive
+
+            self._lazy["eom"] = derive(self.model)
+        return self._lazy["eom"]
+
+    @property
+    def functions(self) -> ModelFunctions:
+        """The CasADi Functions (deserialized from the cache entry on first access)."""
+        if "functions" not in self._lazy:
+            self._lazy["functions"] = _load_functions(self) or _make_functions(self.eom)
+        return self._lazy["functions"]
+
+    @property
+    def sources(self) -> GeneratedSources:
+        """The generated C sources (regenerated on first access when loaded from the cache)."""
+        if "sources" not in self._lazy:
+            from .codegen import generate
+
+            self._lazy["sources"] = generate(self.eom, self.functions)
+        return self._lazy["sources"]
+
+    @property
+    def method(self) -> str:
+        """How M and N were derived (``lagrange``, ``equations`` or ``recursive``)."""
+        return self.manifest.get("method") or self.eom.method
+
+    @property
+    def dynamics_form(self) -> str:
+        """``closed-form`` or ``articulated-body``: the form of the compiled functions."""
+        return self.manifest.get("dynamics_form") or self.functions.form
+
+    @property
+    def instructions(self) -> dict[str, int]:
+        """CasADi instruction count per function (``mass_matrix``, ``bias``, ...)."""
+        if self.manifest:
+            return {attr: sig["instructions"] for attr, sig in self.manifest["functions"].items()}
+        return {f.name().removeprefix(self.model.name + "_"): int(f.n_instructions())
+                for f in self.functions.all()}
+
+    def printed(self) -> PrintedEquations:
+        """M and N as text (from the cache entry; derived and stored there on first use)."""
+        from .derive import PrintedEquations, printed_equations
+
+        stored = self.manifest.get("equations")
+        if stored:
+            return PrintedEquations(stored["mass_matrix"], stored["bias"],
+                                    [tuple(s) for s in stored["subexpressions"]])
+        printed = printed_equations(self.eom)
+        if self.entry is not None and self.manifest:
+            self.manifest["equations"] = dataclasses.asdict(printed)
+            try:
+                cache.write_json(self.entry / cache.ENTRY_MANIFEST, self.manifest)
+            except OSError:
+                pass  # a read-only cache: printed again next time
+        return printed
 
     def native(self, function: str):
         """A compiled function (``mass_matrix``, ``forward_dynamics``, ...) called from Python
@@ -115,77 +228,422 @@ class CompiledModel:
 
         if self.library is None:
             return getattr(self.functions, function)
+        load_library(self)
         return ca.external(f"{self.model.name}_{function}", str(self.library))
+
+    def _rebuild(self) -> None:
+        """Rebuild the library (after a failed check); updates ``library`` and ``manifest``."""
+        rebuilt = _build_entry(self.model, self.config, _compiler(self.config), self.key, self)
+        object.__setattr__(self, "library", rebuilt.library)
+        object.__setattr__(self, "entry", rebuilt.entry)
+        self._lazy["manifest"] = rebuilt.manifest
 
 
 def cache_dir(config: CompileConfig = CompileConfig()) -> Path:
-    if config.cache_dir is not None:
-        return Path(config.cache_dir)
-    env = os.environ.get("DYNGEN_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "dyngen"
+    """The absolute cache directory (see :func:`dyngen.cache.resolve_cache_dir`)."""
+    return cache.resolve_cache_dir(config.cache_dir)
 
 
 def find_compiler(config: CompileConfig = CompileConfig()) -> str | None:
     """Path of the C compiler, or None."""
     name = config.compiler or os.environ.get("CC") or "cc"
-    return shutil.which(shlex.split(name)[0]) if name else None
+    try:
+        words = shlex.split(name)
+    except ValueError:
+        return None
+    return shutil.which(words[0]) if words else None
 
 
-def compile_sources(sources: GeneratedSources, config: CompileConfig = CompileConfig()) -> tuple[Path, bool]:
-    """Compile (or reuse) the library of ``sources``; returns (path, was_cached).
-
-    Raises :class:`CompileError` when there is no compiler or the compiler fails.
-    """
+def _compiler(config: CompileConfig) -> str:
     compiler = find_compiler(config)
     if compiler is None:
         raise CompileError(f"no C compiler found (looked for {config.compiler or os.environ.get('CC') or 'cc'}); "
                            "install gcc or clang, or set CC")
-    key = hashlib.sha256("\0".join([sources.content_hash, GENERATOR_VERSION, os.path.basename(compiler),
-                                    *config.cflags]).encode()).hexdigest()[:20]
-    directory = cache_dir(config) / f"{sources.name}-{key}"
-    library = directory / f"lib{sources.name}.so"
-    if library.exists():
-        return library, True
-    directory.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=directory, prefix=".build-") as tmp:
-        src_dir = Path(tmp)
-        sources.write(src_dir)
-        out = src_dir / library.name
-        cmd = [compiler, *config.cflags, "-o", str(out), *[str(src_dir / f) for f in sources.c_files], "-lm"]
-        logger.debug("compiling: %s", " ".join(cmd))
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=src_dir)
-        if proc.returncode != 0:
-            tail = proc.stderr.strip().splitlines()[-1:] or ["(no output)"]
-            raise CompileError(f"compiling {sources.name} failed: {tail[0]}", cmd, proc.stderr[-4000:])
-        src_keep = directory / "src"
-        if not src_keep.exists():
-            try:
-                shutil.copytree(src_dir, src_keep, ignore=shutil.ignore_patterns("*.so"))
-            except OSError:
-                pass
-        os.replace(out, library)  # atomic: concurrent builders all leave a complete library
-    return library, False
+    return compiler
 
+
+# ---------------------------------------------------------------------------- building
 
 def build_model(model: ManipulatorModel, config: CompileConfig = CompileConfig()) -> CompiledModel:
-    """derive -> CasADi functions -> C sources -> shared library, with timings."""
+    """The model's library from the cache, or derive -> CasADi functions -> C -> library.
+
+    Raises
+    ------
+    ModelError
+        The mass matrix is not positive definite at the task's start.
+    CompileError
+        The compiler failed or exceeded its time budget, or no cache could be written.
+    """
+    t0 = time.perf_counter()
+    compiler = find_compiler(config)
+    if compiler is None:
+        return _build_in_process(model, config)
+    key = cache.cache_key(model, compiler, config.cflags)
+    compiled = _from_cache(model, config, key)
+    if compiled is not None:
+        object.__setattr__(compiled, "timings", StageTimings(compile=time.perf_counter() - t0, cached=True))
+        return compiled
+    return _build_entry(model, config, compiler, key)
+
+
+def _build_in_process(model: ManipulatorModel, config: CompileConfig) -> CompiledModel:
+    from .codegen import generate
+    from .derive import derive
+
     t0 = time.perf_counter()
     eom = derive(model)
     t1 = time.perf_counter()
-    functions = casadi_functions(eom)
+    functions = _make_functions(eom)
     t2 = time.perf_counter()
     sources = generate(eom, functions)
     t3 = time.perf_counter()
-    library, cached, reason = None, False, ""
+    reason = str(_compile_error_no_compiler(config))
+    warnings.warn(f"{reason}; falling back to CasADi's in-process evaluation (slow)", RuntimeWarning, stacklevel=3)
+    timings = StageTimings(derive=t1 - t0, functions=t2 - t1, generate=t3 - t2)
+    return CompiledModel(model=model, library=None, timings=timings, fallback_reason=reason, config=config,
+                         _lazy={"eom": eom, "functions": functions, "sources": sources})
+
+
+def _compile_error_no_compiler(config: CompileConfig) -> CompileError:
     try:
-        library, cached = compile_sources(sources, config)
+        _compiler(config)
     except CompileError as exc:
-        if find_compiler(config) is not None:
-            raise
-        reason = str(exc)
-        warnings.warn(f"{reason}; falling back to CasADi's in-process evaluation (slow)", RuntimeWarning,
-                      stacklevel=2)
+        return exc
+    return CompileError("no C compiler")  # pragma: no cover
+
+
+def _make_functions(eom):
+    from .codegen import casadi_functions
+
+    return casadi_functions(eom)
+
+
+def _from_cache(model: ManipulatorModel, config: CompileConfig, key: str) -> CompiledModel | None:
+    root = cache_dir(config)
+    for base in dict.fromkeys([root, *cache._PRIVATE]):
+        directory = cache.entry_dir(base, model.name, key)
+        manifest = cache.read_entry(directory, key)
+        if manifest is None:
+            if (directory / cache.ENTRY_MANIFEST).exists():
+                cache.warn(f"cache entry {directory} has an unreadable manifest; rebuilding it")
+                _discard(directory)
+            continue
+        problem = cache.check_entry_files(directory, manifest)
+        if problem:
+            cache.warn(f"{problem}; rebuilding it")
+            _discard(directory)
+            continue
+        cache.clean_stale_builds(base, model.name)
+        compiled = CompiledModel(model=model, library=directory / manifest["library"]["file"], key=key,
+                                 entry=directory, config=config, _lazy={"manifest": manifest})
+        _check_mass_matrix(compiled)
+        return compiled
+    return None
+
+
+def _discard(directory: Path) -> None:
+    try:
+        cache.discard(directory)
+    except OSError:
+        pass  # a read-only cache: the rebuild goes to the private cache
+
+
+def _build_entry(model: ManipulatorModel, config: CompileConfig, compiler: str, key: str,
+                 previous: CompiledModel | None = None) -> CompiledModel:
+    """Derive (unless ``previous`` holds the results), generate, compile and publish."""
+    from .codegen import generate
+    from .derive import derive
+
+    lazy = dict(previous._lazy) if previous is not None else {}
+    lazy.pop("manifest", None)
+    t0 = time.perf_counter()
+    eom = lazy.get("eom") or derive(model)
+    t1 = time.perf_counter()
+    functions = lazy.get("functions") or _make_functions(eom)
+    t2 = time.perf_counter()
+    sources = lazy.get("sources") or generate(eom, functions)
+    t3 = time.perf_counter()
+
+    def fill(directory: Path) -> dict:
+        return _fill_entry(directory, model, eom, functions, sources, compiler, key, config)
+
+    root = cache_dir(config)
+    try:
+        entry, manifest = cache.build_entry(root, model.name, key, fill)
+    except OSError as exc:
+        if cache.is_private(root) or not cache.is_write_failure(exc):
+            raise CompileError(_write_failure(root, exc)) from None
+        fallback = cache.private_cache()
+        cache.warn(f"{_write_failure(root, exc)}; using the temporary cache {fallback}")
+        try:
+            entry, manifest = cache.build_entry(fallback, model.name, key, fill)
+        except OSError as exc2:
+            raise CompileError(_write_failure(fallback, exc2)) from None
     t4 = time.perf_counter()
-    timings = StageTimings(derive=t1 - t0, functions=t2 - t1, generate=t3 - t2, compile=t4 - t3, cached=cached)
-    return CompiledModel(model=model, eom=eom, functions=functions, sources=sources, library=library,
-                         timings=timings, fallback_reason=reason)
+    timings = StageTimings(derive=t1 - t0, functions=t2 - t1, generate=t3 - t2, compile=t4 - t3)
+    lazy.update(eom=eom, functions=functions, sources=sources, manifest=manifest)
+    return CompiledModel(model=model, library=entry / manifest["library"]["file"], timings=timings, key=key,
+                         entry=entry, config=config, _lazy=lazy)
+
+
+def _write_failure(root: Path, exc: OSError) -> str:
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return f"no space left on the device of the cache {root}"
+    return f"cannot write the cache {root} ({exc.strerror or exc})"
+
+
+def _fill_entry(directory: Path, model, eom, functions, sources, compiler: str, key: str,
+                config: CompileConfig) -> dict:
+    """Compile into ``directory`` and serialize the functions; returns the manifest."""
+    src = directory / "src"
+    sources.write(src)
+    key_file = f"{model.name}_key.c"
+    (src / key_file).write_text(f"/* the cache key of model {model.name} (generated by dyngen) */\n"
+                                f'const char {cache.KEY_SYMBOL}[] = "{key}";\n')
+    c_files = [*sources.c_files, key_file]
+    size = sum(len(sources.files[f]) for f in sources.c_files)
+    cflags = tuple(config.cflags)
+    if size > config.large_code_bytes:
+        cflags = tuple("-O1" if re.fullmatch(r"-O([2-9s]|fast)", f) else f for f in cflags)
+        logger.info("%s: %d bytes of generated C (> %d): compiling with -O1", model.name, size,
+                    config.large_code_bytes)
+    library = f"lib{model.name}.so"
+    cmd = [compiler, *cflags, "-o", str(directory / library), *[str(src / f) for f in c_files], "-lm"]
+    _run_compiler(cmd, src, model.name, config)
+    manifest: dict[str, Any] = {
+        "format": cache.ENTRY_FORMAT, "key": key, "model": model.name, "n": model.n,
+        "coordinates": list(model.coordinates), "method": eom.method, "dynamics_form": functions.form,
+        "compiler": compiler, "cflags": list(cflags), "casadi_version": cache.casadi_version(),
+        "library": cache.file_record(directory, library), "functions": {}, "function_files": {},
+    }
+    (directory / "functions").mkdir()
+    for fld in dataclasses.fields(functions):
+        f = getattr(functions, fld.name)
+        if f is None or isinstance(f, str):
+            continue
+        relative = f"functions/{fld.name}.casadi"
+        f.save(str(directory / relative))
+        manifest["function_files"][fld.name] = cache.file_record(directory, relative)
+        manifest["functions"][fld.name] = {
+            "name": f.name(), "instructions": int(f.n_instructions()),
+            "inputs": [f.name_in(i) for i in range(f.n_in())],
+            "outputs": [f.name_out(i) for i in range(f.n_out())],
+            "size_in": [list(f.size_in(i)) for i in range(f.n_in())],
+            "size_out": [list(f.size_out(i)) for i in range(f.n_out())],
+            "sz_arg": int(f.sz_arg()), "sz_res": int(f.sz_res()), "sz_iw": int(f.sz_iw()), "sz_w": int(f.sz_w()),
+        }
+    return manifest
+
+
+def _run_compiler(cmd: list[str], cwd: Path, name: str, config: CompileConfig) -> None:
+    """Run the compiler in its own process group, killed on timeout, error or interrupt."""
+    budget, origin = config.compile_timeout()
+    logger.debug("compiling: %s", " ".join(cmd))
+    previous = _terminate_on_sigterm()
+    try:
+        proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+        try:
+            _, stderr = proc.communicate(timeout=budget)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc)
+            raise CompileError(f"compiling {name} exceeded the compile time budget of {budget:g} s ({origin}); "
+                               "raise it with DYNGEN_COMPILE_TIMEOUT=<seconds> or CompileConfig(timeout=...)",
+                               cmd) from None
+        except BaseException:
+            _kill_group(proc)
+            raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    if proc.returncode != 0:
+        if "No space left on device" in stderr:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        tail = stderr.strip().splitlines()[-1:] or [f"exit status {proc.returncode}"]
+        raise CompileError(f"compiling {name} failed: {tail[0]}", cmd, stderr[-4000:])
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()
+
+
+def _terminate_on_sigterm():
+    """While compiling, SIGTERM (with its default action) raises SystemExit, so the
+    compiler's process group is killed before dyngen exits. Returns the previous handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
+        return None
+
+    def handler(signum, frame):
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, handler)
+    return signal.SIG_DFL
+
+
+# ----------------------------------------------------------------------------- loading
+
+_HANDLES: dict[Path, tuple[tuple, ctypes.CDLL]] = {}  # verified library -> (stat, handle)
+_POISONED: set[Path] = set()  # paths whose dlopen gave a wrong library (dlopen caches by path)
+_OWNERS: dict[Path, CompiledModel] = {}
+
+
+def load_library(compiled: Any) -> ctypes.CDLL:
+    """The verified ``ctypes.CDLL`` of a compiled model; the only way to load a library.
+
+    ``compiled`` is a :class:`CompiledModel`, an object with a ``library`` attribute, or a
+    library path. Before ``dlopen``, the file must match the size and sha256 recorded in its
+    cache entry; after, the key compiled into it must be the model's. On any mismatch or
+    load failure the library is rebuilt (one-line warning) and the damaged file is never
+    loaded; CompileError when it cannot be rebuilt.
+    """
+    owner = compiled if isinstance(compiled, CompiledModel) else None
+    path = Path(compiled) if isinstance(compiled, (str, os.PathLike)) else compiled.library
+    if path is None:
+        raise CompileError(f"{getattr(compiled, 'model', None) and compiled.model.name}: no compiled library "
+                           "(no C compiler was found)")
+    path = Path(path)
+    owner = owner or _OWNERS.get(path)
+    for attempt in range(2):
+        lib, problem = _verified_load(path, owner)
+        if lib is not None:
+            if owner is not None:
+                _OWNERS[path] = owner
+            return lib
+        if owner is None or attempt:
+            raise CompileError(f"library {path}: {problem}; rebuild it (delete the cache entry {path.parent})")
+        cache.warn(f"{problem}; rebuilding it")
+        _discard(path.parent)
+        owner._rebuild()
+        path = owner.library
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _verified_load(path: Path, owner: CompiledModel | None) -> tuple[ctypes.CDLL | None, str]:
+    try:
+        st = path.stat()
+    except OSError:
+        return None, f"library {path} is missing"
+    signature = (st.st_ino, st.st_size, st.st_mtime_ns)
+    known = _HANDLES.get(path)
+    if known is not None and known[0] == signature:
+        return known[1], ""
+    manifest = owner.manifest if owner is not None and owner.manifest else cache.read_entry(
+        path.parent, _manifest_key(path.parent))
+    if not manifest:
+        return None, f"library {path} has no cache manifest (its digest cannot be checked)"
+    problem = cache.check_file(path.parent, manifest["library"])
+    if problem:
+        return None, problem
+    key = owner.key if owner is not None else manifest["key"]
+    target = path
+    if path in _POISONED:  # dlopen would return the wrong library it loaded from this path
+        target = cache.private_cache() / f"{path.stem}-{manifest['library']['sha256'][:16]}.so"
+        shutil.copyfile(path, target)
+    try:
+        lib = ctypes.CDLL(str(target), mode=getattr(ctypes, "RTLD_LOCAL", 0))
+    except OSError as exc:
+        return None, f"library {path} cannot be loaded ({str(exc).splitlines()[0][:200]})"
+    try:
+        found = (ctypes.c_char * 65).in_dll(lib, cache.KEY_SYMBOL).value.decode()
+    except (ValueError, UnicodeDecodeError):
+        found = "<none>"
+    if found != key:
+        _POISONED.add(path)
+        return None, f"library {path} was built for another model (key {found[:20]}, expected {key[:20]})"
+    _HANDLES[path] = (signature, lib)
+    return lib, ""
+
+
+def _manifest_key(directory: Path) -> str:
+    try:
+        import json
+
+        return str(json.loads((directory / cache.ENTRY_MANIFEST).read_text()).get("key"))
+    except (OSError, ValueError, AttributeError):
+        return ""
+
+
+def _load_functions(compiled: CompiledModel):
+    """The CasADi Functions serialized in the cache entry, or None (then they are rebuilt)."""
+    manifest = compiled.manifest
+    if not manifest or compiled.entry is None:
+        return None
+    import casadi as ca
+
+    from .functions import ModelFunctions
+
+    loaded = {}
+    for attr, record in manifest["function_files"].items():
+        problem = cache.check_file(compiled.entry, record)
+        if problem:
+            cache.warn(f"{problem}; deriving the functions again")
+            return None
+        try:
+            loaded[attr] = ca.Function.load(str(compiled.entry / record["file"]))
+        except RuntimeError as exc:
+            cache.warn(f"{compiled.entry / record['file']} cannot be loaded ({str(exc)[:200]}); "
+                       "deriving the functions again")
+            return None
+    return ModelFunctions(**loaded, form=manifest["dynamics_form"])
+
+
+class _Signature:
+    """The calling signature of a compiled function, from the manifest (for NativeFunction)."""
+
+    def __init__(self, sig: dict):
+        self._sig = sig
+
+    def name(self):
+        return self._sig["name"]
+
+    def n_in(self):
+        return len(self._sig["size_in"])
+
+    def n_out(self):
+        return len(self._sig["size_out"])
+
+    def size_in(self, i):
+        return tuple(self._sig["size_in"][i])
+
+    def size_out(self, i):
+        return tuple(self._sig["size_out"][i])
+
+    def sz_arg(self):
+        return self._sig["sz_arg"]
+
+    def sz_res(self):
+        return self._sig["sz_res"]
+
+    def sz_iw(self):
+        return self._sig["sz_iw"]
+
+    def sz_w(self):
+        return self._sig["sz_w"]
+
+
+def _check_mass_matrix(compiled: CompiledModel) -> None:
+    """M must be symmetric positive definite at the task's start (as :func:`derive` checks),
+    evaluated in the cached library: the task is not part of the cache key."""
+    import numpy as np
+
+    from .native import NativeFunction
+
+    model = compiled.model
+    field_name = _FIELD_OF_METHOD.get(compiled.manifest.get("method"), "[model]")
+    where = f"{model.source}: {field_name}: mass matrix at the task's start q = {list(model.task.start)}"
+    load_library(compiled)  # verified (rebuilt if damaged) before any call into it
+    mass_matrix = NativeFunction(compiled.library, _Signature(compiled.manifest["functions"]["mass_matrix"]))
+    values = np.asarray(mass_matrix(model.task.start), dtype=float).reshape(model.n, model.n)
+    if not np.all(np.isfinite(values)):
+        raise ModelError(f"{where} is not finite")
+    if not np.allclose(values, values.T, rtol=1e-12, atol=1e-12 * np.abs(values).max()):
+        raise ModelError(f"{where} is not symmetric")
+    eig = np.linalg.eigvalsh(values)
+    if eig.min() <= 1e-12 * max(1.0, eig.max()):
+        raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")

@@ -70,25 +70,22 @@ def build(spec: str):
 # -------------------------------------------------------------------------------- derive
 
 def cmd_derive(args) -> int:
-    from .derive import printed_equations
-
-    compiled = build(args.model)
-    eom = compiled.eom
+    compiled = build(args.model)  # a cached model: nothing is derived, M and N come as text
+    model = compiled.model
     if args.output:
         compiled.sources.write(Path(args.output))
-    printed = printed_equations(eom)
-    instructions = {f.name().removeprefix(eom.model.name + "_"): int(f.n_instructions())
-                    for f in compiled.functions.all()}
+    printed = compiled.printed()
+    instructions = compiled.instructions
     doc = {
-        "model": eom.model.name,
-        "coordinates": list(eom.model.coordinates),
-        "velocities": [str(u) for u in eom.u],
-        "method": eom.method,
-        "dynamics_form": compiled.functions.form,
+        "model": model.name,
+        "coordinates": list(model.coordinates),
+        "velocities": [str(u) for u in model.u],
+        "method": compiled.method,
+        "dynamics_form": compiled.dynamics_form,
         "mass_matrix": printed.mass_matrix,
         "bias": printed.bias,
         "subexpressions": [{"name": k, "expression": v} for k, v in printed.subexpressions],
-        "parameters": dict(eom.model.parameters),
+        "parameters": dict(model.parameters),
         "library": str(compiled.library) if compiled.library else None,
         "fallback": compiled.fallback_reason or None,
         "operation_counts": {"casadi_instructions": instructions},
@@ -97,7 +94,7 @@ def cmd_derive(args) -> int:
     if args.json:
         emit_json(doc)
         return 0
-    print(f"model {doc['model']} (derived by {eom.method}; compiled in {compiled.functions.form} form): "
+    print(f"model {doc['model']} (derived by {doc['method']}; compiled in {doc['dynamics_form']} form): "
           f"coordinates {', '.join(doc['coordinates'])}")
     if doc["parameters"]:
         print("parameters: " + ", ".join(f"{k} = {v:g}" for k, v in doc["parameters"].items()))

@@ -52,10 +52,12 @@ MAX_IO = 16  # inputs/outputs per function the extension handles (csrc/fastcall.
 
 # ----------------------------------------------------------------------------- the library
 
-@functools.lru_cache(maxsize=None)
 def _load(library: str) -> ctypes.CDLL:
-    """The loaded library (one handle per path and process)."""
-    return ctypes.CDLL(library, mode=getattr(ctypes, "RTLD_LOCAL", 0))
+    """The loaded library (one handle per path and process, memoized by the loader), verified before it is loaded
+    (:func:`dyngen.build.load_library`: recorded digest and compiled-in model key)."""
+    from .build import load_library
+
+    return load_library(library)
 
 
 class _Layout:

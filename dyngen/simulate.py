@@ -86,7 +86,9 @@ class CompiledSimulator(Simulator):
         self._io_ref = ctypes.byref(self.io)
 
     def _load(self, path) -> None:
-        lib = ctypes.CDLL(str(path), mode=getattr(ctypes, "RTLD_LOCAL", 0))
+        from .build import load_library  # verifies the library before loading it
+
+        lib = load_library(self.compiled)
         if lib.dyngen_sim_abi() != ABI_VERSION or lib.dyngen_sim_nq() != self.n:
             raise SimulationError(f"library {path} does not match this dyngen version or model; rebuild it")
         lib.dyngen_sim_method.restype = ctypes.c_char_p
