@@ -23,6 +23,7 @@ import shlex
 import shutil
 import signal
 import subprocess
+import sys
 import threading
 import time
 import warnings
@@ -32,9 +33,9 @@ from typing import TYPE_CHECKING, Any
 
 from . import cache
 from .errors import CompileError, ModelError
-from .model import ManipulatorModel
 
 if TYPE_CHECKING:  # pragma: no cover
+    from .model import ManipulatorModel
     from .codegen import GeneratedSources
     from .derive import EquationsOfMotion, PrintedEquations
     from .functions import ModelFunctions
@@ -279,7 +280,7 @@ def build_model(model: ManipulatorModel, config: CompileConfig = CompileConfig()
     if compiler is None:
         return _build_in_process(model, config)
     key = cache.cache_key(model, compiler, config.cflags)
-    compiled = _from_cache(model, config, key)
+    compiled = _from_cache(model, config, key, cache_dir(config))
     if compiled is not None:
         object.__setattr__(compiled, "timings", StageTimings(compile=time.perf_counter() - t0, cached=True))
         return compiled
@@ -318,27 +319,26 @@ def _make_functions(eom):
     return casadi_functions(eom)
 
 
-def _from_cache(model: ManipulatorModel, config: CompileConfig, key: str) -> CompiledModel | None:
-    root = cache_dir(config)
-    for base in dict.fromkeys([root, *cache._PRIVATE]):
-        directory = cache.entry_dir(base, model.name, key)
-        manifest = cache.read_entry(directory, key)
-        if manifest is None:
-            if (directory / cache.ENTRY_MANIFEST).exists():
-                cache.warn(f"cache entry {directory} has an unreadable manifest; rebuilding it")
-                _discard(directory)
-            continue
-        problem = cache.check_entry_files(directory, manifest)
-        if problem:
-            cache.warn(f"{problem}; rebuilding it")
+def _from_cache(model: ManipulatorModel, config: CompileConfig, key: str, root: Path) -> CompiledModel | None:
+    """The verified entry of ``key`` under ``root``, or None (missing, or damaged: then it is
+    discarded with a one-line warning)."""
+    directory = cache.entry_dir(root, model.name, key)
+    manifest = cache.read_entry(directory, key)
+    if manifest is None:
+        if (directory / cache.ENTRY_MANIFEST).exists():
+            cache.warn(f"cache entry {directory} has an unreadable manifest; rebuilding it")
             _discard(directory)
-            continue
-        cache.clean_stale_builds(base, model.name)
-        compiled = CompiledModel(model=model, library=directory / manifest["library"]["file"], key=key,
-                                 entry=directory, config=config, _lazy={"manifest": manifest})
-        _check_mass_matrix(compiled)
-        return compiled
-    return None
+        return None
+    problem = cache.check_entry_files(directory, manifest)
+    if problem:
+        cache.warn(f"{problem}; rebuilding it")
+        _discard(directory)
+        return None
+    cache.clean_stale_builds(root, model.name)
+    compiled = CompiledModel(model=model, library=directory / manifest["library"]["file"], key=key,
+                             entry=directory, config=config, _lazy={"manifest": manifest})
+    _check_mass_matrix(compiled)
+    return compiled
 
 
 def _discard(directory: Path) -> None:
@@ -375,6 +375,9 @@ def _build_entry(model: ManipulatorModel, config: CompileConfig, compiler: str, 
             raise CompileError(_write_failure(root, exc)) from None
         fallback = cache.private_cache()
         cache.warn(f"{_write_failure(root, exc)}; using the temporary cache {fallback}")
+        found = _from_cache(model, config, key, fallback) if previous is None else None
+        if found is not None:
+            return found
         try:
             entry, manifest = cache.build_entry(fallback, model.name, key, fill)
         except OSError as exc2:
@@ -389,6 +392,8 @@ def _build_entry(model: ManipulatorModel, config: CompileConfig, compiler: str, 
 def _write_failure(root: Path, exc: OSError) -> str:
     if exc.errno in (errno.ENOSPC, errno.EDQUOT):
         return f"no space left on the device of the cache {root}"
+    if root.exists() and not root.is_dir():
+        return f"cannot write the cache {root} (it is a file, not a directory)"
     return f"cannot write the cache {root} ({exc.strerror or exc})"
 
 
@@ -435,32 +440,54 @@ def _fill_entry(directory: Path, model, eom, functions, sources, compiler: str, 
     return manifest
 
 
+#: Runs the compiler as its child in the process group it leads, and kills that group when
+#: its stdin reaches EOF: dyngen holds the other end, so the compiler never outlives dyngen,
+#: even when dyngen is killed.
+_SUPERVISOR = """
+import os, signal, subprocess, sys, threading
+child = subprocess.Popen(sys.argv[1:], stdin=subprocess.DEVNULL)
+def watch():
+    while os.read(0, 4096):
+        pass
+    os.killpg(0, signal.SIGKILL)
+threading.Thread(target=watch, daemon=True).start()
+code = child.wait()
+os._exit(code if code >= 0 else 128 - code)
+"""
+
+
 def _run_compiler(cmd: list[str], cwd: Path, name: str, config: CompileConfig) -> None:
-    """Run the compiler in its own process group, killed on timeout, error or interrupt."""
+    """Run the compiler in its own process group under the time budget; the group is
+    killed on timeout, on any exception (KeyboardInterrupt too) and when dyngen exits."""
     budget, origin = config.compile_timeout()
     logger.debug("compiling: %s", " ".join(cmd))
-    previous = _terminate_on_sigterm()
+    proc = subprocess.Popen([sys.executable, "-I", "-S", "-c", _SUPERVISOR, *cmd], cwd=cwd,
+                            stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    chunks: list[bytes] = []
+    reader = threading.Thread(target=lambda: chunks.append(proc.stderr.read()), daemon=True)
+    reader.start()
     try:
-        proc = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                start_new_session=True)
-        try:
-            _, stderr = proc.communicate(timeout=budget)
-        except subprocess.TimeoutExpired:
-            _kill_group(proc)
-            raise CompileError(f"compiling {name} exceeded the compile time budget of {budget:g} s ({origin}); "
-                               "raise it with DYNGEN_COMPILE_TIMEOUT=<seconds> or CompileConfig(timeout=...)",
-                               cmd) from None
-        except BaseException:
-            _kill_group(proc)
-            raise
+        proc.wait(timeout=budget)  # stdin stays open: the supervisor's lifeline
+    except subprocess.TimeoutExpired:
+        _kill_group(proc)
+        raise CompileError(f"compiling {name} exceeded the compile time budget of {budget:g} s ({origin}); "
+                           "raise it with DYNGEN_COMPILE_TIMEOUT=<seconds> or CompileConfig(timeout=...)",
+                           cmd) from None
+    except BaseException:
+        _kill_group(proc)
+        raise
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        proc.stdin.close()
+    reader.join(10)
+    proc.stderr.close()
+    err = b"".join(chunks)
+    stderr = err.decode(errors="replace")
     if proc.returncode != 0:
         if "No space left on device" in stderr:
             raise OSError(errno.ENOSPC, "No space left on device")
         tail = stderr.strip().splitlines()[-1:] or [f"exit status {proc.returncode}"]
-        raise CompileError(f"compiling {name} failed: {tail[0]}", cmd, stderr[-4000:])
+        raise CompileError(f"compiling {name} failed: {tail[0][:300]}", cmd, stderr[-4000:])
 
 
 def _kill_group(proc: subprocess.Popen) -> None:
@@ -469,21 +496,6 @@ def _kill_group(proc: subprocess.Popen) -> None:
     except (ProcessLookupError, PermissionError):
         pass
     proc.wait()
-
-
-def _terminate_on_sigterm():
-    """While compiling, SIGTERM (with its default action) raises SystemExit, so the
-    compiler's process group is killed before dyngen exits. Returns the previous handler."""
-    if threading.current_thread() is not threading.main_thread():
-        return None
-    if signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
-        return None
-
-    def handler(signum, frame):
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, handler)
-    return signal.SIG_DFL
 
 
 # ----------------------------------------------------------------------------- loading

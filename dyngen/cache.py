@@ -31,7 +31,6 @@ import json
 import os
 import shutil
 import socket
-import sys
 import tempfile
 import time
 import warnings
@@ -161,6 +160,7 @@ def cache_key(model: Any, compiler: str, cflags: tuple[str, ...]) -> str:
 # --------------------------------------------------------------------- the cache directory
 
 _PRIVATE: list[Path] = []
+_HOME_WARNED: list[bool] = []
 
 
 def private_cache() -> Path:
@@ -191,6 +191,9 @@ def resolve_cache_dir(configured: str | os.PathLike | None) -> Path:
     home = os.path.expanduser("~")
     if not home or not os.path.isabs(home) or os.path.realpath(home) == "/":
         path = private_cache()
+        if _HOME_WARNED:
+            return path
+        _HOME_WARNED.append(True)
         warn(f"no usable home directory (HOME={os.environ.get('HOME', '')!r}); using the temporary "
              f"cache {path} (set DYNGEN_CACHE_DIR to keep libraries)")
         return path
