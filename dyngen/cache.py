@@ -117,8 +117,9 @@ def generator_digest() -> str:
     here = Path(__file__).resolve().parent
     files = [(f"dyngen/{p.relative_to(here)}", p) for p in here.rglob("*.py") if "__pycache__" not in p.parts]
     templates = _template_dir()
-    if templates is not None and templates.parent != here:
-        files += [(f"templates/{p.relative_to(templates)}", p) for p in templates.rglob("*") if p.is_file()]
+    if templates is not None:
+        files += [(f"templates/{p.relative_to(templates)}", p) for p in templates.rglob("*")
+                  if p.is_file() and "__pycache__" not in p.parts]
     h = hashlib.sha256()
     for name, path in sorted(files):
         h.update(name.encode() + b"\0" + path.read_bytes() + b"\0")

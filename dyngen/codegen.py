@@ -51,7 +51,8 @@ class GeneratedSources:
 
     @property
     def content_hash(self) -> str:
-        """sha256 over file names and contents (the build cache key's main part)."""
+        """sha256 over file names and contents (identifies the generated code; the build
+        cache is keyed by the model instead, see :mod:`dyngen.cache`)."""
         h = hashlib.sha256()
         every = self._all()
         for fname in sorted(every):
