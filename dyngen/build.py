@@ -283,8 +283,10 @@ def build_model(model: ManipulatorModel, config: CompileConfig = CompileConfig()
     compiled = _from_cache(model, config, key, cache_dir(config))
     if compiled is not None:
         object.__setattr__(compiled, "timings", StageTimings(compile=time.perf_counter() - t0, cached=True))
-        return compiled
-    return _build_entry(model, config, compiler, key)
+    else:
+        compiled = _build_entry(model, config, compiler, key)
+    _OWNERS[compiled.library] = compiled  # a loader given only the path can still rebuild it
+    return compiled
 
 
 def _build_in_process(model: ManipulatorModel, config: CompileConfig) -> CompiledModel:
@@ -461,7 +463,8 @@ def _run_compiler(cmd: list[str], cwd: Path, name: str, config: CompileConfig) -
     killed on timeout, on any exception (KeyboardInterrupt too) and when dyngen exits."""
     budget, origin = config.compile_timeout()
     logger.debug("compiling: %s", " ".join(cmd))
-    proc = subprocess.Popen([sys.executable, "-I", "-S", "-c", _SUPERVISOR, *cmd], cwd=cwd,
+    supervised = [sys.executable, "-I", "-S", "-c", _SUPERVISOR, *cmd] if sys.executable else cmd
+    proc = subprocess.Popen(supervised, cwd=cwd,
                             stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
     chunks: list[bytes] = []

@@ -268,7 +268,8 @@ def build_entry(root: Path, name: str, key: str, fill: Callable[[Path], dict]) -
         write_json(tmp / ENTRY_MANIFEST, manifest)
         (tmp / "owner").unlink()
         os.chmod(tmp, 0o755)  # mkdtemp makes it private; an entry is as readable as a plain mkdir
-        return _publish(tmp, entry_dir(root, name, key), key), manifest
+        final = _publish(tmp, entry_dir(root, name, key), key)
+        return final, read_entry(final, key) or manifest  # the manifest of the entry kept
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
