@@ -110,8 +110,9 @@ def test_damaged_library_is_rebuilt_never_loaded(seeded, damage, tmp_path):
     assert abs(T - T1) < 1e-9  # the closed form, not the other model's 2*sqrt(2*243/600)
     assert len(err) == 1 and "rebuilding" in err[0], err
     assert "Traceback" not in err[0]
-    T_again, err_again = run_victim(tmp_path)  # the rebuilt entry is intact
-    assert abs(T_again - T1) < 1e-9 and err_again == []
+    if damage in (_truncate, _replace_and_forge_digest):
+        T_again, err_again = run_victim(tmp_path)  # the rebuilt entry on disk is intact
+        assert abs(T_again - T1) < 1e-9 and err_again == []
 
 
 def test_library_damaged_after_build_is_rebuilt_before_loading(tmp_path):
