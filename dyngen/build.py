@@ -12,7 +12,6 @@ and never outlives dyngen. Without a C compiler, :func:`build_model` returns a m
 """
 from __future__ import annotations
 
-import ctypes
 import dataclasses
 import errno
 import logging
@@ -503,86 +502,8 @@ def _kill_group(proc: subprocess.Popen) -> None:
 
 # ----------------------------------------------------------------------------- loading
 
-_HANDLES: dict[Path, tuple[tuple, ctypes.CDLL]] = {}  # verified library -> (stat, handle)
-_POISONED: set[Path] = set()  # paths whose dlopen gave a wrong library (dlopen caches by path)
-_OWNERS: dict[Path, CompiledModel] = {}
-
-
-def load_library(compiled: Any) -> ctypes.CDLL:
-    """The verified ``ctypes.CDLL`` of a compiled model; the only way to load a library.
-
-    ``compiled`` is a :class:`CompiledModel`, an object with a ``library`` attribute, or a
-    library path. Before ``dlopen``, the file must match the size and sha256 recorded in its
-    cache entry; after, the key compiled into it must be the model's. On any mismatch or
-    load failure the library is rebuilt (one-line warning) and the damaged file is never
-    loaded; CompileError when it cannot be rebuilt.
-    """
-    owner = compiled if isinstance(compiled, CompiledModel) else None
-    path = Path(compiled) if isinstance(compiled, (str, os.PathLike)) else compiled.library
-    if path is None:
-        raise CompileError(f"{getattr(compiled, 'model', None) and compiled.model.name}: no compiled library "
-                           "(no C compiler was found)")
-    path = Path(path)
-    owner = owner or _OWNERS.get(path)
-    for attempt in range(2):
-        lib, problem = _verified_load(path, owner)
-        if lib is not None:
-            if owner is not None:
-                _OWNERS[path] = owner
-            return lib
-        if owner is None or attempt:
-            raise CompileError(f"library {path}: {problem}; rebuild it (delete the cache entry {path.parent})")
-        cache.warn(f"{problem}; rebuilding it")
-        _discard(path.parent)
-        owner._rebuild()
-        path = owner.library
-    raise AssertionError("unreachable")  # pragma: no cover
-
-
-def _verified_load(path: Path, owner: CompiledModel | None) -> tuple[ctypes.CDLL | None, str]:
-    try:
-        st = path.stat()
-    except OSError:
-        return None, f"library {path} is missing"
-    signature = (st.st_ino, st.st_size, st.st_mtime_ns)
-    known = _HANDLES.get(path)
-    if known is not None and known[0] == signature:
-        return known[1], ""
-    manifest = owner.manifest if owner is not None and owner.manifest else cache.read_entry(
-        path.parent, _manifest_key(path.parent))
-    if not manifest:
-        return None, f"library {path} has no cache manifest (its digest cannot be checked)"
-    problem = cache.check_file(path.parent, manifest["library"])
-    if problem:
-        return None, problem
-    key = owner.key if owner is not None else manifest["key"]
-    target = path
-    if path in _POISONED:  # dlopen would return the wrong library it loaded from this path
-        target = cache.private_cache() / f"{path.stem}-{manifest['library']['sha256'][:16]}.so"
-        shutil.copyfile(path, target)
-    try:
-        lib = ctypes.CDLL(str(target), mode=getattr(ctypes, "RTLD_LOCAL", 0))
-    except OSError as exc:
-        return None, f"library {path} cannot be loaded ({str(exc).splitlines()[0][:200]})"
-    try:
-        found = (ctypes.c_char * 65).in_dll(lib, cache.KEY_SYMBOL).value.decode()
-    except (ValueError, UnicodeDecodeError):
-        found = "<none>"
-    if found != key:
-        _POISONED.add(path)
-        return None, f"library {path} was built for another model (key {found[:20]}, expected {key[:20]})"
-    _HANDLES[path] = (signature, lib)
-    return lib, ""
-
-
-def _manifest_key(directory: Path) -> str:
-    try:
-        import json
-
-        return str(json.loads((directory / cache.ENTRY_MANIFEST).read_text()).get("key"))
-    except (OSError, ValueError, AttributeError):
-        return ""
-
+load_library = cache.load_library  # the one verified loader (see dyngen.cache.load_library)
+_OWNERS = cache._OWNERS
 
 def _load_functions(compiled: CompiledModel):
     """The CasADi Functions serialized in the cache entry, or None (then they are rebuilt)."""

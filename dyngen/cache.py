@@ -1,4 +1,5 @@
-"""The library cache: where it lives, what a model's key is, and entries that verify themselves.
+"""The library cache: where it lives, what a model's key is, entries that verify themselves,
+and the one loader of a library (:func:`load_library`).
 
 A cache entry is the directory ``<cache>/<model>-<key[:20]>/`` holding
 
@@ -22,6 +23,7 @@ killed build are removed on the next build of that model.
 from __future__ import annotations
 
 import atexit
+import ctypes
 import dataclasses
 import errno
 import functools
@@ -36,6 +38,8 @@ import time
 import warnings
 from pathlib import Path
 from typing import Any, Callable, Mapping
+
+from .errors import CompileError
 
 #: Fields of ManipulatorModel that do not change the compiled code (never part of the key).
 NON_DYNAMICS_FIELDS = frozenset({"bounds", "task", "limits", "description", "source"})
@@ -351,3 +355,87 @@ def is_write_failure(exc: OSError) -> bool:
     """Whether an OSError means the cache cannot be written (read-only, full, not a dir)."""
     return exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT,
                          errno.ENOTDIR, errno.EEXIST, errno.ENOENT, errno.EISDIR)
+
+
+# --------------------------------------------------------------------------------- loading
+
+_HANDLES: dict[Path, tuple[tuple, ctypes.CDLL]] = {}  # verified library -> (stat, handle)
+_POISONED: set[Path] = set()  # paths whose dlopen gave a wrong library (dlopen caches by path)
+_OWNERS: dict[Path, Any] = {}  # library -> the CompiledModel that can rebuild it
+
+
+def load_library(compiled: Any) -> ctypes.CDLL:
+    """The verified ``ctypes.CDLL`` of a compiled model; the only way to load a library.
+
+    ``compiled`` is a :class:`~dyngen.build.CompiledModel`, an object with a ``library``
+    attribute, or a library path. Before ``dlopen``, the file must match the size and sha256 recorded in its
+    cache entry; after, the key compiled into it must be the model's. On any mismatch or
+    load failure the library is rebuilt (one-line warning) and the damaged file is never
+    loaded; CompileError when it cannot be rebuilt.
+    """
+    owner = compiled if hasattr(compiled, "_rebuild") else None
+    path = Path(compiled) if isinstance(compiled, (str, os.PathLike)) else compiled.library
+    if path is None:
+        raise CompileError(f"{getattr(compiled, 'model', None) and compiled.model.name}: no compiled library "
+                           "(no C compiler was found)")
+    path = Path(path)
+    owner = owner or _OWNERS.get(path)
+    for attempt in range(2):
+        lib, problem = _verified_load(path, owner)
+        if lib is not None:
+            if owner is not None:
+                _OWNERS[path] = owner
+            return lib
+        if owner is None or attempt:
+            raise CompileError(f"library {path}: {problem}; rebuild it (delete the cache entry {path.parent})")
+        warn(f"{problem}; rebuilding it")
+        try:
+            discard(path.parent)
+        except OSError:
+            pass  # a read-only cache: the rebuild goes to the private cache
+        owner._rebuild()
+        path = owner.library
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _verified_load(path: Path, owner: Any) -> tuple[ctypes.CDLL | None, str]:
+    try:
+        st = path.stat()
+    except OSError:
+        return None, f"library {path} is missing"
+    signature = (st.st_ino, st.st_size, st.st_mtime_ns)
+    known = _HANDLES.get(path)
+    if known is not None and known[0] == signature:
+        return known[1], ""
+    manifest = owner.manifest if owner is not None and owner.manifest else read_entry(
+        path.parent, _manifest_key(path.parent))
+    if not manifest:
+        return None, f"library {path} has no cache manifest (its digest cannot be checked)"
+    problem = check_file(path.parent, manifest["library"])
+    if problem:
+        return None, problem
+    key = owner.key if owner is not None else manifest["key"]
+    target = path
+    if path in _POISONED:  # dlopen would return the wrong library it loaded from this path
+        target = private_cache() / f"{path.stem}-{manifest['library']['sha256'][:16]}.so"
+        shutil.copyfile(path, target)
+    try:
+        lib = ctypes.CDLL(str(target), mode=getattr(ctypes, "RTLD_LOCAL", 0))
+    except OSError as exc:
+        return None, f"library {path} cannot be loaded ({str(exc).splitlines()[0][:200]})"
+    try:
+        found = (ctypes.c_char * 65).in_dll(lib, KEY_SYMBOL).value.decode()
+    except (ValueError, UnicodeDecodeError):
+        found = "<none>"
+    if found != key:
+        _POISONED.add(path)
+        return None, f"library {path} was built for another model (key {found[:20]}, expected {key[:20]})"
+    _HANDLES[path] = (signature, lib)
+    return lib, ""
+
+
+def _manifest_key(directory: Path) -> str:
+    try:
+        return str(json.loads((directory / ENTRY_MANIFEST).read_text()).get("key"))
+    except (OSError, ValueError, AttributeError):
+        return ""
