@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import hashlib
 import logging
 import math
 import os
@@ -441,6 +442,53 @@ def _fill_entry(directory: Path, model, eom, functions, sources, compiler: str, 
                              for i in range(f.n_out())],
         }
     return manifest
+
+
+def compile_standalone(files: dict[str, str], name: str, cflags: tuple[str, ...],
+                       config: CompileConfig = CompileConfig()):
+    """Compile C ``files`` (name -> text) into a cached shared library and load it verified.
+
+    For code beside a model's own library (the closed-loop driver): the entry is keyed by the
+    sha256 of the files, the compiler and ``cflags``; it gets the same digest and compiled-in
+    key checks, stale-build cleanup and compile budget as a model's library. A damaged entry
+    is rebuilt once (one-line warning). Returns the ``ctypes.CDLL``.
+    """
+    compiler = _compiler(config)
+    digest = hashlib.sha256()
+    for fname in sorted(files):
+        digest.update(fname.encode() + b"\0" + files[fname].encode() + b"\0")
+    digest.update("\0".join((cache.compiler_identity(compiler), *cflags)).encode())
+    key = digest.hexdigest()
+    library = f"lib{name}.so"
+
+    def fill(directory: Path) -> dict:
+        src = directory / "src"
+        src.mkdir()
+        for fname, text in files.items():
+            (src / fname).write_text(text)
+        (src / "key.c").write_text(f'const char {cache.KEY_SYMBOL}[] = "{key}";\n')
+        c_files = sorted(f for f in files if f.endswith(".c")) + ["key.c"]
+        cmd = [compiler, *cflags, "-o", str(directory / library), *[str(src / f) for f in c_files], "-lm"]
+        _run_compiler(cmd, src, name, config)
+        return {"format": cache.ENTRY_FORMAT, "key": key, "model": name,
+                "library": cache.file_record(directory, library)}
+
+    root = cache_dir(config)
+    for attempt in range(2):
+        entry = cache.entry_dir(root, name, key)
+        if cache.read_entry(entry, key) is None:
+            try:
+                entry, _ = cache.build_entry(root, name, key, fill)
+            except OSError as exc:
+                raise CompileError(_write_failure(root, exc)) from None
+        lib, problem = cache._verified_load(entry / library, None)
+        if lib is not None:
+            return lib
+        if attempt:
+            raise CompileError(f"{name}: {problem}; delete the cache entry {entry}")
+        cache.warn(f"{problem}; rebuilding it")
+        cache.discard(entry)
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 #: Runs the compiler as its child in the process group it leads, and kills that group when

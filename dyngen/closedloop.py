@@ -15,18 +15,13 @@ from __future__ import annotations
 
 import ctypes
 import enum
-import hashlib
 import math
-import os
 import re
-import subprocess
-import tempfile
 from dataclasses import dataclass, replace
-from pathlib import Path
 
 import numpy as np
 
-from .errors import CompileError, DyngenError
+from .errors import DyngenError
 from .export import ControllerSpec, controller_sources, controller_spec
 
 CLOSEDLOOP_TEMPLATE = "c/MODEL_closedloop.c.jinja"
@@ -145,39 +140,11 @@ class _IO(ctypes.Structure):
                 ("t_end", ctypes.c_double), ("final", _D), ("t_stopped", _D)]
 
 
-def _compile(files: dict[str, str], name: str) -> Path:
-    """Compile ``files`` into a shared library in the build cache (keyed by content)."""
-    from .build import cache_dir, find_compiler
-
-    compiler = find_compiler()
-    if compiler is None:
-        raise CompileError("no C compiler found: the closed loop needs one (install gcc or clang, or set CC)")
-    digest = hashlib.sha256()
-    for fname in sorted(files):
-        digest.update(fname.encode() + b"\0" + files[fname].encode() + b"\0")
-    digest.update(" ".join((os.path.basename(compiler), *CFLAGS)).encode())
-    directory = cache_dir() / f"{name}-closedloop-{digest.hexdigest()[:20]}"
-    library = directory / f"lib{name}_closedloop.so"
-    if library.exists():
-        return library
-    directory.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=directory, prefix=".build-") as tmp:
-        for fname, text in files.items():
-            Path(tmp, fname).write_text(text)
-        out = Path(tmp) / library.name
-        cmd = [compiler, *CFLAGS, "-o", str(out), *sorted(str(Path(tmp, f)) for f in files if f.endswith(".c")), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp)
-        if proc.returncode != 0:
-            tail = proc.stderr.strip().splitlines()[-1:] or ["(no output)"]
-            raise CompileError(f"compiling the closed loop of {name} failed: {tail[0]}", cmd, proc.stderr[-4000:])
-        os.replace(out, library)
-    return library
-
-
-def closedloop_library(compiled, spec: ControllerSpec, plant) -> Path:
-    """Build (or reuse) the closed-loop library of ``spec`` with ``plant`` (a CompiledModel of
-    the same coordinates, e.g. with perturbed parameters)."""
+def closedloop_library(compiled, spec: ControllerSpec, plant) -> ctypes.CDLL:
+    """Build (or reuse, verified) the closed-loop library of ``spec`` with ``plant`` (a
+    CompiledModel of the same coordinates, e.g. with perturbed parameters)."""
     from ._templating import render_template
+    from .build import compile_standalone
 
     files = controller_sources(compiled, spec)
     fd = plant.functions.forward_dynamics
@@ -189,7 +156,7 @@ def closedloop_library(compiled, spec: ControllerSpec, plant) -> Path:
         "name": name, "NAME": name.upper(), "plant_function": fd.name(),
         "plant_header": f"{plant.model.name}_casadi.h",
         "plant_sz_iw": int(fd.sz_iw()), "plant_sz_w": int(fd.sz_w())})
-    return _compile(files, name)
+    return compile_standalone(files, f"{name}-closedloop", CFLAGS)
 
 
 def _run(lib, spec: ControllerSpec, q0, period: float, substeps: int, t_max: float,
@@ -249,7 +216,7 @@ def closedloop(compiled, control, *, config: ClosedLoopConfig = ClosedLoopConfig
     perturbation = dict(perturbation or {})
     if plant is None:
         plant = build_model(perturbed_model(compiled.model, perturbation)) if perturbation else compiled
-    lib = ctypes.CDLL(str(closedloop_library(compiled, spec, plant)), mode=getattr(ctypes, "RTLD_LOCAL", 0))
+    lib = closedloop_library(compiled, spec, plant)
     if lib.dyngen_closedloop_nq() != compiled.model.n:
         raise ClosedLoopError("the closed-loop library does not match the model; clear the cache")
     lib.dyngen_closedloop.restype = ctypes.c_int
@@ -266,7 +233,7 @@ def step_time_ns(compiled, control, *, reps: int = 200_000) -> float:
     from .simulate import Simulator
 
     spec = controller_spec(compiled, control)
-    lib = ctypes.CDLL(str(closedloop_library(compiled, spec, compiled)), mode=getattr(ctypes, "RTLD_LOCAL", 0))
+    lib = closedloop_library(compiled, spec, compiled)
     mid = Simulator(compiled).run(control, sample_times=np.array([0.5 * spec.T])).trajectory
     q = np.ascontiguousarray(mid.q[0])
     qd = np.ascontiguousarray(mid.qdot[0])

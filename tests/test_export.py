@@ -115,7 +115,7 @@ def test_zero_travel_joint_is_held_throughout(compiled_models):
 
 def _controller(compiled, control):
     spec = controller_spec(compiled, control)
-    lib = ctypes.CDLL(str(closedloop_library(compiled, spec, compiled)))
+    lib = closedloop_library(compiled, spec, compiled)
     state = ctypes.create_string_buffer(lib.dyngen_pcontrol_state_size())
     D = ctypes.c_double * compiled.model.n
     lib.polar_pcontrol_step.restype = ctypes.c_int
@@ -211,3 +211,27 @@ def test_no_motion_task_exports_strict_c_and_holds_still(compiled_models, tmp_pa
     for run in (rep.threshold, rep.time_scheduled):
         assert run.status.name == "DONE" and run.T == 0.0
         np.testing.assert_allclose(run.final, [0.3, 0.2], atol=1e-12)
+
+
+def test_damaged_closed_loop_library_is_rebuilt(polar_p0):
+    """The closed-loop library is verified like a model's: a truncated copy in the cache is
+    rebuilt (one warning), and the rerun gives the same closed loop."""
+    compiled, control = polar_p0
+    config = ClosedLoopConfig(period=1e-3)
+    first = closedloop(compiled, control, config=config).threshold
+    spec = controller_spec(compiled, control)
+    from pathlib import Path
+
+    import dyngen.cache as cache
+
+    lib_path = Path(closedloop_library(compiled, spec, compiled)._name)
+    assert lib_path.exists() and "closedloop" in lib_path.name
+    cache._HANDLES.pop(lib_path)
+    data = lib_path.read_bytes()  # a new, truncated file in its place (the loaded one stays mapped)
+    damaged = lib_path.with_name("damaged.tmp")
+    damaged.write_bytes(data[: len(data) // 2])
+    damaged.replace(lib_path)
+    with pytest.warns(Warning, match="rebuilding"):
+        closedloop_library(compiled, spec, compiled)
+    again = closedloop(compiled, control, config=config).threshold
+    assert again.T == first.T and np.array_equal(again.final, first.final)
