@@ -19,7 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from .budget import derive_budget
 from .errors import DerivationError, ModelError
+from .expressions import check_finite_equations
 from .model import ManipulatorModel
 from .dynamics import Dynamics
 from .translate import postorder
@@ -58,6 +60,7 @@ def _lagrange(model: ManipulatorModel) -> tuple[sp.Matrix, sp.Matrix]:
     return M.applyfunc(_compact), N.applyfunc(_compact)
 
 
+@derive_budget()
 def derive(model: ManipulatorModel) -> Dynamics:
     """Derive M(q) and N(q, qdot) of ``model`` and check M at the task's start.
 
@@ -101,6 +104,7 @@ def derive(model: ManipulatorModel) -> Dynamics:
         friction = tuple(float(b.friction) for b in tree.bodies)
     else:  # pragma: no cover - validate_model rejects this
         raise DerivationError(f"{model.source}: no dynamics given")
+    check_finite_equations(f"{model.source}: {field_name}", M, N)
     eom = Dynamics(model=model, q=model.q, u=model.u, mass_matrix=M, bias=N,
                    kinetic=kinetic, potential=potential, parameters=model.parameter_symbols,
                    method=method, seconds=time.perf_counter() - t0, name=model.name, tree=tree,

@@ -197,18 +197,13 @@ def validate_model(model: ManipulatorModel) -> None:
     """Check the model's consistency; raise one :class:`ModelError` listing every problem."""
     from .errors import ModelError
 
-    problems: list[str] = []
+    problems = name_problems(model.name, model.coordinates, model.parameters)
+    if problems:  # the checks below assume valid names
+        raise ModelError(f"{model.source}: " + "; ".join(problems))
     n = model.n
-    if n == 0:
-        problems.append("[model].coordinates: at least one coordinate is required")
-    if len(set(model.coordinates)) != n:
-        problems.append(f"[model].coordinates: duplicate names in {list(model.coordinates)}")
-    for c in model.coordinates:
-        if not c.isidentifier() or c in FUNCTION_NAMES:
-            problems.append(f"[model].coordinates: {c!r} is not a valid name")
-    clash = set(model.coordinates) & set(model.parameters)
-    if clash:
-        problems.append(f"[parameters]: {sorted(clash)} are also coordinates")
+    for k, v in model.parameters.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
+            problems.append(f"[parameters].{k}: expected a finite number, got {v!r}")
     b = model.bounds
     for key, values in (("upper", b.upper), ("lower", b.lower)):
         if len(values) != n:
@@ -263,7 +258,50 @@ def validate_model(model: ManipulatorModel) -> None:
         raise ModelError(f"{model.source}: " + "; ".join(problems))
 
 
-FUNCTION_NAMES = {"sin", "cos", "tan", "exp", "log", "sqrt", "pi", "E", "I"}
+def name_problems(name: object, coordinates, parameters) -> list[str]:
+    """Every problem with the model's names (the rules of :func:`dyngen.expressions.name_problem`).
+
+    Besides each name on its own, a coordinate or parameter must not collide with another
+    name or with a derived name: the velocity ``<q>_dot`` of a coordinate (a parameter
+    ``q1_dot`` would replace the velocity of ``q1`` in the compiled code). The model name
+    becomes C symbols and file names, so it must not start with ``casadi`` or ``dyngen``.
+    """
+    from .expressions import name_problem
+
+    problems: list[str] = []
+    why = name_problem(name)
+    if why:
+        problems.append(f"[model].name: {why}")
+    elif name.lower().startswith(("casadi", "dyngen")):
+        problems.append(f"[model].name: {name!r}: names starting with 'casadi' or 'dyngen' are reserved "
+                        "for the generated code")
+    if not isinstance(coordinates, (list, tuple)):
+        return problems + [f"[model].coordinates: expected a list of names, got {coordinates!r}"[:300]]
+    if not isinstance(parameters, Mapping):
+        return problems + [f"[parameters]: expected a table of name = value, got {type(parameters).__name__}"]
+    if not coordinates:
+        problems.append("[model].coordinates: at least one coordinate is required")
+    for label, names in (("[model].coordinates", coordinates), ("[parameters]", list(parameters))):
+        for c in names:
+            why = name_problem(c)
+            if why:
+                problems.append(f"{label}: {why}")
+    if problems:
+        return problems
+    if len(set(coordinates)) != len(coordinates):
+        problems.append(f"[model].coordinates: duplicate names in {list(coordinates)}")
+    velocities = {f"{c}_dot": c for c in coordinates}
+    for c in coordinates:
+        if c in velocities:
+            problems.append(f"[model].coordinates: {c!r} is the name of the velocity of coordinate "
+                            f"{velocities[c]!r}; rename it")
+    for p in parameters:
+        if p in coordinates:
+            problems.append(f"[parameters]: {p!r} is also a coordinate")
+        elif p in velocities:
+            problems.append(f"[parameters]: {p!r} is the name of the velocity of coordinate "
+                            f"{velocities[p]!r}; rename the parameter")
+    return problems
 
 
 def _expressions(model: ManipulatorModel):
@@ -295,8 +333,11 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
     from .errors import ModelError
     from .expressions import ExpressionError, parse_expression
 
-    coordinates = tuple(coordinates)
     parameters = dict(parameters or {})
+    problems = name_problems(name, coordinates, parameters)
+    if problems:  # before any expression is parsed against the names
+        raise ModelError(f"{source}: " + "; ".join(problems))
+    coordinates = tuple(coordinates)
     names = _names(coordinates, parameters)
     n = len(coordinates)
 
@@ -393,10 +434,11 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
     m = section("model")
     name = get(m, "model", "name")
     coords = get(m, "model", "coordinates")
-    if not isinstance(name, str) or not name.isidentifier():
-        raise ModelError(f"{src}: [model].name must be an identifier, got {name!r}")
     if not isinstance(coords, list) or not all(isinstance(c, str) for c in coords):
-        raise ModelError(f"{src}: [model].coordinates must be a list of names, got {coords!r}")
+        raise ModelError(f"{src}: [model].coordinates must be a list of names, got {coords!r}"[:400])
+    names_wrong = name_problems(name, coords, section("parameters", required=False))
+    if names_wrong:
+        raise ModelError(f"{src}: " + "; ".join(names_wrong))
     n = len(coords)
     problems: list[str] = []
     joints = m.get("joints")
@@ -405,9 +447,7 @@ def load_model(path: str | "os.PathLike[str]") -> ManipulatorModel:
     params = section("parameters", required=False)
     for k, v in params.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-            problems.append(f"[parameters].{k}: expected a finite number, got {v!r}")
-        elif not k.isidentifier():
-            problems.append(f"[parameters]: {k!r} is not a valid name")
+            problems.append(f"[parameters].{k}: expected a finite number, got {v!r}"[:300])
     act = section("actuators")
     upper = _as_floats(get(act, "actuators", "upper"), "[actuators].upper", n, problems)
     lower = _as_floats(get(act, "actuators", "lower"), "[actuators].lower", n, problems)
