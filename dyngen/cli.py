@@ -1,7 +1,16 @@
 """Command line: ``dyngen derive|simulate|shoot|optimize|batch|table1|crosscheck|export|closedloop|bench``.
 
 A thin layer: flags -> config dataclasses -> stage verbs -> text or ``--json``. Joints are
-numbered from 1 here, as in the paper. Bad input gives one line on stderr and exit 2.
+numbered from 1 here, as in the paper.
+
+Every numeric flag is checked once, before any work, against its range in
+:data:`dyngen.settings.SETTINGS` (``FLAG_SETTINGS`` maps flags to settings). Output files
+(``--plot``, ``--csv``, ``--output``) are planned before the run (extension, not an input,
+a directory where one is expected) and written after the result is printed; a write that
+fails is reported in one line and never loses the result.
+
+Exit status: 0 success; 1 the computation ran but found no valid result; 2 bad input (one
+line on stderr); 3 the result was printed but an output file could not be written.
 """
 from __future__ import annotations
 
@@ -18,6 +27,16 @@ from .errors import DyngenError
 
 EXIT_BAD_INPUT = 2
 EXIT_FAILED = 1
+EXIT_OUTPUT = EXIT_BAD_INPUT  # the result is printed, an output file could not be written
+
+#: Numeric flags (argparse ``dest``) -> their setting in :data:`dyngen.settings.SETTINGS`.
+FLAG_SETTINGS: dict[str, str] = {
+    "tol": "tol", "rtol": "rtol", "atol": "atol", "t_max": "t_max", "max_iterations": "max_iterations",
+    "scan_points": "scan_points", "workers": "workers", "intervals": "intervals",
+}
+#: Flags naming input files, never to be overwritten by an output.
+INPUT_FLAGS: tuple[str, ...] = ("model",)
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg")
 
 
 class CliError(DyngenError, ValueError):
@@ -52,7 +71,110 @@ def parse_order(text: str, flag: str = "--order") -> tuple[int, ...]:
         joints = tuple(int(v) for v in text.split(","))
     except ValueError:
         raise CliError(f"{flag}: expected comma-separated joint numbers (from 1), got {text!r}") from None
+    if any(j < 1 for j in joints):
+        raise CliError(f"{flag}: joints are numbered from 1, got {text!r}")
     return tuple(j - 1 for j in joints)
+
+
+def _flag(dest: str) -> str:
+    return "--" + dest.replace("_", "-")
+
+
+def check_flags(args) -> None:
+    """Check every numeric flag against its setting (one line naming the flag and the value)."""
+    from .settings import check_setting
+
+    for dest, setting in FLAG_SETTINGS.items():
+        value = getattr(args, dest, None)
+        if value is not None:
+            check_setting(setting, value, CliError, label=_flag(dest))
+    for dest in ("order", "start", "switch"):
+        value = getattr(args, dest, None)
+        if value is not None and not value.strip():
+            raise CliError(f"{_flag(dest)}: empty value {value!r}")
+    for text in getattr(args, "orders", None) or ():
+        if not text.strip():
+            raise CliError(f"--orders: empty order {text!r}")
+    select = getattr(args, "select", None)
+    if select is not None:
+        import re
+
+        try:
+            re.compile(select)
+        except re.error as exc:
+            raise CliError(f"--select {select!r}: not a regular expression ({exc})") from None
+
+
+# --------------------------------------------------------------------------------- outputs
+
+class Outputs:
+    """The output files of one command: planned before the run, written after the result.
+
+    ``figure``/``table``/``directory`` check a flag's path before any work (extension, an
+    existing directory, not an input file) and return where the file will go. ``write``
+    runs a writer and records a failure instead of raising; ``finish`` reports the failures
+    in one line on stderr and turns the exit status into ``EXIT_OUTPUT``.
+    """
+
+    def __init__(self, args):
+        self.command = args.command
+        self.inputs = []
+        for dest in INPUT_FLAGS:
+            value = getattr(args, dest, None)
+            if value and Path(value).is_file():
+                self.inputs.append(Path(value).resolve())
+        self.written: list[Path] = []
+        self.errors: list[str] = []
+
+    def _not_an_input(self, flag: str, path: Path) -> Path:
+        if path.resolve() in self.inputs:
+            raise CliError(f"{flag} {str(path)!r} is an input file; refusing to overwrite it")
+        return path
+
+    def file(self, flag: str, value: str | None, suffixes: tuple[str, ...], default_name: str) -> Path | None:
+        """The file a FILE flag writes: ``value``, or ``value/default_name`` for a directory."""
+        if value is None:
+            return None
+        path = Path(value).expanduser()
+        if path.is_dir() or value.endswith(("/", "\\")):
+            path = path / default_name
+        if path.suffix.lower() not in suffixes:
+            raise CliError(f"{flag} {value!r}: unknown extension {path.suffix or '(none)'!r}; "
+                           f"use {', '.join(suffixes)} or an existing directory")
+        if path.is_dir():
+            raise CliError(f"{flag} {value!r}: {str(path)!r} is a directory")
+        return self._not_an_input(flag, path)
+
+    def directory(self, flag: str, value: str | None) -> Path | None:
+        """The directory a DIR flag writes into (created when written if it does not exist)."""
+        if value is None:
+            return None
+        path = Path(value).expanduser()
+        if path.exists() and not path.is_dir():
+            raise CliError(f"{flag} {value!r} is a file, expected a directory")
+        return path
+
+    def write(self, flag: str, path: Path, writer) -> Path | None:
+        """``writer(path)``; the path written, or None after recording the error."""
+        try:
+            self._not_an_input(flag, path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            writer(path)
+        except CliError as exc:
+            self.errors.append(str(exc))
+            return None
+        except Exception as exc:  # noqa: BLE001 - an output must never lose the printed result
+            reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc).splitlines()[0][:200]
+            self.errors.append(f"{flag} {str(path)!r}: cannot write ({reason})")
+            return None
+        self.written.append(path)
+        return path
+
+    def finish(self, code: int) -> int:
+        if not self.errors:
+            return code
+        print(f"dyngen {self.command}: error: " + "; ".join(self.errors), file=sys.stderr)
+        return EXIT_OUTPUT
 
 
 def load(spec: str):
@@ -70,10 +192,10 @@ def build(spec: str):
 # -------------------------------------------------------------------------------- derive
 
 def cmd_derive(args) -> int:
+    outputs = Outputs(args)
+    out_dir = outputs.directory("--output", args.output)
     compiled = build(args.model)  # a cached model: nothing is derived, M and N come as text
     model = compiled.model
-    if args.output:
-        compiled.sources.write(Path(args.output))
     printed = compiled.printed()
     instructions = compiled.instructions
     doc = {
@@ -91,9 +213,14 @@ def cmd_derive(args) -> int:
         "operation_counts": {"casadi_instructions": instructions},
         "timings": compiled.timings.as_dict(),
     }
+    if out_dir is not None:
+        for fname in sorted(compiled.sources.files):
+            text = compiled.sources.files[fname]
+            outputs.write("--output", out_dir / fname, lambda path, text=text: path.write_text(text))
     if args.json:
+        doc["sources_written"] = [str(p) for p in outputs.written]
         emit_json(doc)
-        return 0
+        return outputs.finish(0)
     print(f"model {doc['model']} (derived by {doc['method']}; compiled in {doc['dynamics_form']} form): "
           f"coordinates {', '.join(doc['coordinates'])}")
     if doc["parameters"]:
@@ -120,7 +247,9 @@ def cmd_derive(args) -> int:
     print(f"timings: derive {t.derive:.3f} s, functions {t.functions:.3f} s, generate {t.generate:.3f} s, "
           f"compile {t.compile:.3f} s{' (cached)' if t.cached else ''}")
     print(f"library: {doc['library'] or 'none (' + compiled.fallback_reason + ')'}")
-    return 0
+    if outputs.written:
+        print(f"sources: {len(outputs.written)} files written to {out_dir}")
+    return outputs.finish(0)
 
 
 def _rows(mass_matrix):
@@ -146,7 +275,7 @@ def _control_args(args, compiled, need_switch: bool):
     from .pcontrol import ControlNames, PControl, moving_joints, validate_control
 
     model = compiled.model
-    order = parse_order(args.order) if args.order else moving_joints(model)
+    order = parse_order(args.order) if args.order is not None else moving_joints(model)
     if args.start is None:
         if len(order) > 1:
             raise CliError(f"--start: {len(order) - 1} start value(s) needed for order {args.order}")
@@ -169,7 +298,9 @@ def cmd_simulate(args) -> int:
     from .errors import SimulationError
     from .simulate import PControl, Simulator
 
+    outputs = Outputs(args)
     compiled = build(args.model)
+    plot = outputs.file("--plot", args.plot, FIGURE_SUFFIXES, f"{compiled.model.name}_motion.png")
     order, start, switch = _control_args(args, compiled, need_switch=True)
     sim = Simulator(compiled, _simulate_config(args))
     control = PControl(order, start, switch)
@@ -177,15 +308,30 @@ def cmd_simulate(args) -> int:
         result = sim.run(control)
     except SimulationError as exc:
         raise CliError(str(exc).replace("`start_values", "`--start").replace("`switch_values", "`--switch")) from None
-    if args.plot and np.isfinite(result.T):
-        report.plot_motion(report.sample(sim, control, result.T), compiled.model, Path(args.plot))
+
+    def figures():
+        if plot is not None and np.isfinite(result.T):
+            outputs.write("--plot", plot, lambda path: report.plot_motion(
+                report.sample(sim, control, result.T), compiled.model, path))
+        return outputs.written
+    _emit(args, report.simulation_json(result, compiled.model), figures,
+          lambda: report.print_simulation(result, compiled.model))
+    return outputs.finish(0 if result.success else EXIT_FAILED)
+
+
+def _emit(args, doc: dict | None, write_outputs, print_text) -> None:
+    """Print the result, then write the outputs (text), or write them and print the JSON
+    document with the paths actually written (``figures``): either way the result is printed
+    whatever happens to the files."""
     if args.json:
-        emit_json(report.simulation_json(result, compiled.model))
-    else:
-        report.print_simulation(result, compiled.model)
-        if args.plot:
-            print(f"figure: {args.plot}")
-    return 0 if result.success else EXIT_FAILED
+        written = write_outputs()
+        doc["figures"] = [str(f) for f in written if f.suffix.lower() in FIGURE_SUFFIXES]
+        emit_json(doc)
+        return
+    print_text()
+    sys.stdout.flush()
+    for path in write_outputs():
+        print(f"{'figure' if path.suffix.lower() in FIGURE_SUFFIXES else 'table'}: {path}")
 
 
 def cmd_shoot(args) -> int:
@@ -193,25 +339,31 @@ def cmd_shoot(args) -> int:
     from .shoot import ShootConfig, shoot
     from .simulate import Simulator
 
+    outputs = Outputs(args)
     compiled = build(args.model)
+    plot = outputs.file("--plot", args.plot, FIGURE_SUFFIXES, f"{compiled.model.name}_shoot.png")
     order, start, _ = _control_args(args, compiled, need_switch=False)
-    tol = None if args.method == "bisection" and args.tol is None else (args.tol or 1e-10)
+    tol = args.tol if args.tol is not None else (None if args.method == "bisection" else 1e-10)
     config = ShootConfig(method=args.method, tol=tol, max_iterations=args.max_iterations,
                          simulate=_simulate_config(args))
     sim = Simulator(compiled, config.simulate)
     res = shoot(compiled, order, start, config=config, simulator=sim)
-    if args.plot and np.isfinite(res.T):
-        report.plot_motion(report.sample(sim, res.control, res.T), compiled.model, Path(args.plot))
-    if args.json:
-        emit_json(report.shooting_json(res, compiled.model))
-    else:
+
+    def figures():
+        if plot is not None and np.isfinite(res.T):
+            outputs.write("--plot", plot, lambda path: report.plot_motion(
+                report.sample(sim, res.control, res.T), compiled.model, path))
+        return outputs.written
+
+    def text():
         print(f"shooting ({res.method}): {res.status.name.lower()} - {res.message}")
         print(f"switch q^s = {report.fmt(res.switch_values, 6)}, residual max|F - q^f| = {res.max_residual:.2e}")
         print(f"{res.iterations} iterations, {res.simulations} simulations, {res.seconds * 1e3:.2f} ms")
         if res.simulation is not None:
             report.print_simulation(res.simulation, compiled.model)
+    _emit(args, report.shooting_json(res, compiled.model), figures, text)
     ok = res.success and res.simulation is not None and res.simulation.success
-    return 0 if ok else EXIT_FAILED
+    return outputs.finish(0 if ok else EXIT_FAILED)
 
 
 # ---------------------------------------------------------------------- optimize, table1
@@ -236,7 +388,8 @@ def _synthesis_config(args, compiled):
     if getattr(args, "no_verify", False) and "verify" in {f.name for f in fields(SynthesisConfig)}:
         extra["verify"] = False
     return SynthesisConfig(orders=orders, scan_points=args.scan_points, workers=args.workers,
-                           shoot=ShootConfig(tol=args.tol or 1e-10, simulate=_simulate_config(args)), **extra)
+                           shoot=ShootConfig(tol=1e-10 if args.tol is None else args.tol,
+                                             simulate=_simulate_config(args)), **extra)
 
 
 def _check_int(value, flag: str, minimum: int) -> int:
@@ -309,7 +462,9 @@ def cmd_optimize(args) -> int:
 
     from .build import build_model
 
+    outputs = Outputs(args)
     model = load(args.model)
+    plot_dir = outputs.directory("--plot", args.plot)
     config = _synthesis_config(args, model)
     campaign = _campaign_config(args)
     total = check_order_count(model, config, campaign.max_orders)  # refuse before building
@@ -321,20 +476,17 @@ def cmd_optimize(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    figures = _optimize_figures(args, compiled, result) if args.plot else []
-    if args.json:
-        doc = _optimize_json(result)
-        doc["figures"] = [str(f) for f in figures]
-        emit_json(doc)
-    else:
-        _print_optimize(result, compiled.model)
-        for f in figures:
-            print(f"figure: {f}")
+
+    def figures():
+        if plot_dir is not None:
+            _optimize_figures(outputs, plot_dir, compiled, result)
+        return outputs.written
+    _emit(args, _optimize_json(result) if args.json else None, figures,
+          lambda: _print_optimize(result, compiled.model))
     if result.output_error:  # the result is printed; the lost file is reported after it
-        print(f"dyngen optimize: error: {result.output_error}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    return {"optimal": 0, "time_limit": EXIT_TIME_LIMIT, "interrupted": EXIT_INTERRUPTED}.get(
-        result.status, EXIT_FAILED)
+        outputs.errors.append(result.output_error)
+    return outputs.finish({"optimal": 0, "time_limit": EXIT_TIME_LIMIT, "interrupted": EXIT_INTERRUPTED}.get(
+        result.status, EXIT_FAILED))
 
 
 def _optimize_json(result) -> dict:
@@ -429,19 +581,20 @@ def _check_writable(path: Path, flag: str) -> None:
         raise CliError(f"{flag} {path}: cannot write: {exc.strerror or exc}") from None
 
 
-def _optimize_figures(args, compiled, result) -> list[Path]:
+
+
+def _optimize_figures(outputs: Outputs, out: Path, compiled, result) -> None:
     from . import report
     from .simulate import Simulator
 
-    out = Path(args.plot)
-    figures = [report.plot_start_scan(result, compiled.model, out / f"{compiled.model.name}_start_scan.png")]
+    name = compiled.model.name
+    outputs.write("--plot", out / f"{name}_start_scan.png",
+                  lambda path: report.plot_start_scan(result, compiled.model, path))
     if result.best is not None:
-        sim = Simulator(compiled)
         b = result.best
-        motion = report.sample(sim, b.shooting.control, b.T)
-        figures.append(report.plot_motion(motion, compiled.model, out / f"{compiled.model.name}_p0_motion.png",
-                                          title=f"{compiled.model.name} P0-control: T = {b.T:.4f} s"))
-    return figures
+        outputs.write("--plot", out / f"{name}_p0_motion.png", lambda path: report.plot_motion(
+            report.sample(Simulator(compiled), b.shooting.control, b.T), compiled.model, path,
+            title=f"{name} P0-control: T = {b.T:.4f} s"))
 
 
 def cmd_table1(args) -> int:
@@ -450,11 +603,13 @@ def cmd_table1(args) -> int:
     from .models import get_model
     from .paper import PAPER_BEST_T, recompute_table1
 
+    outputs = Outputs(args)
+    csv_path = outputs.file("--csv", args.csv, (".csv",), "table1.csv")
     compiled = build_model(get_model("polar"))
     table = recompute_table1(compiled)
     opt = table.optimum.best
-    if args.csv:
-        _table1_csv(table, Path(args.csv))
+    if csv_path is not None and args.json:
+        outputs.write("--csv", csv_path, lambda path: _table1_csv(table, path))
     if args.json:
         emit_json({
             "rows": [{"no": r.paper.no, "order": list(r.paper.order), "start": r.paper.start,
@@ -467,7 +622,7 @@ def cmd_table1(args) -> int:
             "optimum": report.order_json(opt) if opt else None,
             "paper_best_T": PAPER_BEST_T,
         })
-        return 0
+        return outputs.finish(0)
     print("Table 1 of the paper (polar manipulator, eq. 10), recomputed: ours solved to |F - q^f| <= 1e-10")
     head = f"{'No':>2} {'order':>6} {'p':>6} | {'paper q^s':>14} {'paper F':>14} {'T':>6} | " \
            f"{'our q^s':>16} {'our F':>16} {'T':>7} {'dT %':>6}"
@@ -488,7 +643,9 @@ def cmd_table1(args) -> int:
               f"(paper's best row: {PAPER_BEST_T:.3f} s)")
         print(f"  certified by: {opt.certificate}")
         print(f"  search: {table.optimum.simulations} simulations, {table.optimum.seconds * 1e3:.1f} ms")
-    return 0
+    if csv_path is not None and outputs.write("--csv", csv_path, lambda path: _table1_csv(table, path)):
+        print(f"table: {csv_path}")
+    return outputs.finish(0)
 
 
 def _table1_csv(table, path: Path) -> None:
@@ -514,6 +671,8 @@ def cmd_crosscheck(args) -> int:
     from .simulate import Simulator
     from .synthesize import synthesize
 
+    outputs = Outputs(args)
+    plot_dir = outputs.directory("--plot", args.plot)
     try:
         config = CrosscheckConfig(intervals=args.intervals)
     except CrosscheckError as exc:
@@ -525,27 +684,20 @@ def cmd_crosscheck(args) -> int:
     p0 = best.shooting.control if best else None
     p0_result = best.shooting.simulation if best else None
     rep = crosscheck(model, compiled.functions, p0, p0_result, config=config)
-    figures = []
-    if args.plot:
-        traj = None
-        if best is not None:
-            traj = report.sample(Simulator(compiled), p0, best.T).trajectory
-        units = [(u, f"{u}/s", f) for u, f in (report._unit(model, i) for i in range(model.n))]
-        path = Path(args.plot) / f"{model.name}_crosscheck.png"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        report.plot_crosscheck(rep, traj, path, units=units)
-        figures.append(path)
+
+    def figures():
+        if plot_dir is not None:
+            def draw(path):
+                traj = None if best is None else report.sample(Simulator(compiled), p0, best.T).trajectory
+                units = [(u, f"{u}/s", f) for u, f in (report._unit(model, i) for i in range(model.n))]
+                report.plot_crosscheck(rep, traj, path, units=units)
+            outputs.write("--plot", plot_dir / f"{model.name}_crosscheck.png", draw)
+        return outputs.written
     doc = rep.to_dict()
     doc["synthesis_seconds"] = synthesis.seconds
-    if args.json:
-        doc["figures"] = [str(f) for f in figures]
-        emit_json(doc)
-    else:
-        _print_crosscheck(rep, synthesis)
-        for f in figures:
-            print(f"figure: {f}")
+    _emit(args, doc, figures, lambda: _print_crosscheck(rep, synthesis))
     ok = rep.free is not None and rep.free.success and (rep.fixed is None or rep.fixed.success)
-    return 0 if ok else EXIT_FAILED
+    return outputs.finish(0 if ok else EXIT_FAILED)
 
 
 def _print_crosscheck(rep, synthesis) -> None:
@@ -599,10 +751,26 @@ def _bench_suite():
 
 def cmd_bench(args) -> int:
     bench_main = _bench_suite().main
+    _check_writable_directory("--output", args.output)
     argv = ["--output", args.output] + (["--quick"] if args.quick else [])
     if args.select:
         argv += ["--select", args.select]
     return bench_main(argv)
+
+
+def _check_writable_directory(flag: str, value: str) -> None:
+    """Create ``value`` if needed and write a probe file into it, before a long run."""
+    import tempfile
+
+    path = Path(value).expanduser()
+    if path.exists() and not path.is_dir():
+        raise CliError(f"{flag} {value!r} is a file, expected a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-test-"):
+            pass
+    except OSError as exc:
+        raise CliError(f"{flag} {value!r}: directory is not writable ({exc.strerror or exc})") from None
 
 
 # --------------------------------------------------------------------------------- parser
@@ -729,6 +897,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     try:
+        check_flags(args)
         return COMMANDS[args.command](args)
     except DyngenError as exc:
         if args.debug:

@@ -53,7 +53,7 @@ MAX_NAME_LENGTH = 64
 
 # Names an expression or the generated code gives a meaning of its own: the functions and
 # constants above, what sympy prints for its special numbers, C and Python keywords.
-SYMPY_ATOMS = {"E", "I", "oo", "nan", "zoo", "inf"}
+SYMPY_ATOMS = {"oo", "nan", "zoo", "inf"}  # E and I stay usable (Young's modulus, inertia)
 C_KEYWORDS = {
     "auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
     "extern", "float", "for", "goto", "if", "inline", "int", "long", "register", "restrict", "return",

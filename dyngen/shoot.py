@@ -44,20 +44,36 @@ class ShootingStatus(enum.Enum):
     NO_CONVERGENCE = "no convergence within max_iterations; raise max_iterations or loosen tol"
     SIMULATION_FAILED = "the simulation fails at every trial point (see simulation status)"
     STALLED = "the residual stopped decreasing before reaching the tolerance (no P-control with this order and start values?)"
+    NOT_CONFIRMED = ("the final simulation of the solution misses q^f by more than the tolerance; "
+                     "loosen tol or tighten the integrator tolerances")
 
 
 @dataclass(frozen=True)
 class ShootConfig:
     """Shooting settings.
 
-    ``tol``: Newton's tolerance on max|F_i - q_i^f| (rad or m); ``None`` for bisection means
-    the task's eps (eq. 9). ``simulate`` is the integrator configuration.
+    ``tol``: tolerance on max|F_i - q_i^f| (rad or m) of either method; ``None`` means the
+    task's eps (eq. 9). A ``tol`` looser than a joint's eps is tightened to that eps, so a
+    converged solution always satisfies eq. (9). ``max_iterations`` bounds Newton iterations
+    or bisection sweeps. ``simulate`` is the integrator configuration. Ranges:
+    :data:`dyngen.settings.SETTINGS`.
     """
 
     method: str = "newton"
     tol: float | None = 1e-10
     max_iterations: int = 60
     simulate: SimulateConfig = SimulateConfig()
+
+    def __post_init__(self):
+        from .settings import check_setting
+
+        if self.method not in METHODS:
+            raise ShootingError(f"`method` {self.method!r} is unknown (choose from {', '.join(METHODS)})")
+        if self.tol is not None:
+            check_setting("tol", self.tol, ShootingError)
+        check_setting("max_iterations", self.max_iterations, ShootingError)
+        if not isinstance(self.simulate, SimulateConfig):
+            raise ShootingError(f"`simulate` must be a SimulateConfig, got {type(self.simulate).__name__}")
 
 
 @dataclass(frozen=True)
@@ -258,10 +274,9 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
     model = sim.model
     _validate(model, order, start_values)
     p = _Problem(sim, order, start_values)
-    if config.method == "bisection" or config.tol is None:
-        tol_abs = np.asarray(model.task.tolerance, float)[p.moving]
-    else:
-        tol_abs = np.full(p.moving.size, config.tol)
+    tol_abs = np.asarray(model.task.tolerance, float)[p.moving]  # eps of eq. (9)
+    if config.tol is not None:
+        tol_abs = np.minimum(tol_abs, config.tol)
     tol = tol_abs / np.abs(p.travel)
     if p.moving.size == 0:
         x, r, iterations, status = np.zeros(0), np.zeros(0), 0, ShootingStatus.CONVERGED
@@ -284,7 +299,13 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
         p.simulations += 1
         final, T, sim_status = state.F.copy(), state.T, state.status
     residual = final - p.qf
+    if status is ShootingStatus.CONVERGED and not _confirmed(residual[p.moving], tol_abs):
+        status = ShootingStatus.NOT_CONFIRMED  # the status follows the reported residual
     message = status.value
+    if status is ShootingStatus.CONVERGED and p.moving.size:
+        message += f" (tol = {np.max(tol_abs):.1e})"
+    if status is ShootingStatus.NOT_CONFIRMED:
+        message += f" (max|F - q^f| = {np.max(np.abs(residual[p.moving])):.2e} > tol = {np.min(tol_abs):.2e})"
     if sim_status is not SimulationStatus.SUCCESS:
         message += f"; simulation: {sim_status.name}: {sim_status.value}"
     return ShootingResult(status=status, message=message, method=config.method, order=tuple(order),
@@ -292,6 +313,11 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
                           final=final, residual=residual, T=float(T), iterations=iterations,
                           simulations=p.simulations, seconds=time.perf_counter() - t0, simulation=simulation,
                           simulation_status=sim_status)
+
+
+def _confirmed(residual: np.ndarray, tol_abs: np.ndarray) -> bool:
+    """|F_i - q_i^f| <= tol_i on every moving joint, with finite values (rounding slack 1e-12 relative)."""
+    return bool(np.all(np.isfinite(residual)) and np.all(np.abs(residual) <= tol_abs * (1 + 1e-12)))
 
 
 def _validate(model, order, start_values) -> None:
