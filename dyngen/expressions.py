@@ -130,7 +130,7 @@ def parse_expression(text: str, names: Mapping[str, sp.Symbol]) -> sp.Expr:
     except SyntaxError as exc:
         if "too many nested" in str(exc):
             raise ExpressionError(f"too deeply nested (parentheses) in {quote(text)}") from None
-        raise ExpressionError(f"syntax error ({exc.msg}) in {quote(text)} at column {exc.offset}") from None
+        raise ExpressionError(f"syntax error ({exc.msg[:100]}) in {quote(text)} at column {exc.offset}") from None
     except (MemoryError, RecursionError):  # the parser's own stack: long chains of unary signs or **
         raise ExpressionError(f"too deeply nested for the parser (e.g. a long chain of signs or **) in "
                               f"{quote(text)}") from None
@@ -222,17 +222,16 @@ class _Translator:
         """Operands to translate first, each with a tag (sign or power of a chain operand)."""
         kind = _op_kind(node)
         if kind is not None:
+            # Flatten the left spine (a + b - c parses as ((a + b) - c)); a parenthesised right
+            # operand is a chain of its own, so constants are combined in the written order.
             operands: list[tuple[ast.AST, object]] = []
-            pending = [(node, 1)]
-            while pending:  # flatten the chain iteratively, keeping left-to-right order
-                current, tag = pending.pop()
-                if _op_kind(current) == kind:
-                    inverse = isinstance(current.op, (ast.Sub, ast.Div))
-                    pending.append((current.right, -tag if inverse else tag))
-                    pending.append((current.left, tag))
-                else:
-                    operands.append((current, tag))
-            return operands
+            current = node
+            while _op_kind(current) == kind:
+                inverse = isinstance(current.op, (ast.Sub, ast.Div))
+                operands.append((current.right, -1 if inverse else 1))
+                current = current.left
+            operands.append((current, 1))
+            return operands[::-1]
         if isinstance(node, ast.BinOp):
             return [(node.left, None), (node.right, None)]
         if isinstance(node, ast.UnaryOp):
@@ -248,7 +247,10 @@ class _Translator:
             terms = [e if sign > 0 else -e for (e, _), sign in args]
             value = None
             if all(v is not None for (_, v), _ in args):
-                value = self._finite(math.fsum(v if sign > 0 else -v for (_, v), sign in args))
+                try:
+                    value = self._finite(math.fsum(v if sign > 0 else -v for (_, v), sign in args))
+                except OverflowError:
+                    self.fail("a constant subexpression overflows a double")
             return sp.Add(*terms), value
         if kind == "mul":
             factors, value = [], 1.0
