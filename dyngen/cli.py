@@ -184,9 +184,13 @@ def load(spec: str):
 
 
 def build(spec: str):
+    return _build_model(load(spec))
+
+
+def _build_model(model):
     from .build import build_model
 
-    return build_model(load(spec))
+    return build_model(model)
 
 
 # -------------------------------------------------------------------------------- derive
@@ -299,8 +303,9 @@ def cmd_simulate(args) -> int:
     from .simulate import PControl, Simulator
 
     outputs = Outputs(args)
-    compiled = build(args.model)
-    plot = outputs.file("--plot", args.plot, FIGURE_SUFFIXES, f"{compiled.model.name}_motion.png")
+    model = load(args.model)
+    plot = outputs.file("--plot", args.plot, FIGURE_SUFFIXES, f"{model.name}_motion.png")
+    compiled = _build_model(model)
     order, start, switch = _control_args(args, compiled, need_switch=True)
     sim = Simulator(compiled, _simulate_config(args))
     control = PControl(order, start, switch)
@@ -340,8 +345,9 @@ def cmd_shoot(args) -> int:
     from .simulate import Simulator
 
     outputs = Outputs(args)
-    compiled = build(args.model)
-    plot = outputs.file("--plot", args.plot, FIGURE_SUFFIXES, f"{compiled.model.name}_shoot.png")
+    model = load(args.model)
+    plot = outputs.file("--plot", args.plot, FIGURE_SUFFIXES, f"{model.name}_shoot.png")
+    compiled = _build_model(model)
     order, start, _ = _control_args(args, compiled, need_switch=False)
     tol = args.tol if args.tol is not None else (None if args.method == "bisection" else 1e-10)
     config = ShootConfig(method=args.method, tol=tol, max_iterations=args.max_iterations,
