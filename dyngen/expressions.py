@@ -125,6 +125,10 @@ def parse_expression(text: str, names: Mapping[str, sp.Symbol]) -> sp.Expr:
     if len(text) > MAX_CHARS:
         raise ExpressionError(f"expression of {len(text)} characters is longer than the limit of {MAX_CHARS}: "
                               f"{quote(text)}")
+    if not text.isascii():  # Python would NFKC-normalise identifiers: the ligature fi would read as fi
+        column, char = next((k, c) for k, c in enumerate(text) if not c.isascii())
+        raise ExpressionError(f"non-ASCII character {char!r} at column {column + 1} in {quote(text)}; "
+                              "write expressions in plain ASCII")
     try:
         tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:

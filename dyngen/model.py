@@ -167,15 +167,21 @@ def _names(coordinates: tuple[str, ...], parameters: Mapping[str, float]) -> dic
     return names
 
 
+def _short(value: object, limit: int = 200) -> str:
+    """``repr`` of a value for a message, at most about ``limit`` characters."""
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
+
+
 def _as_floats(value: object, field_name: str, n: int | None, problems: list[str]) -> tuple[float, ...]:
     """Validate a list of finite numbers (of length n when given)."""
     if not isinstance(value, (list, tuple)) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        problems.append(f"{field_name}: expected a list of numbers, got {value!r}")
+        problems.append(f"{field_name}: expected a list of numbers, got {_short(value)}")
         return ()
     values = tuple(float(v) for v in value)
     if not all(np.isfinite(values)):
-        problems.append(f"{field_name}: values must be finite, got {list(values)}")
+        problems.append(f"{field_name}: values must be finite, got {_short(list(values))}")
     if n is not None and len(values) != n:
         problems.append(f"{field_name}: expected {n} values (one per coordinate), got {len(values)}")
     return values
@@ -253,7 +259,7 @@ def validate_model(model: ManipulatorModel) -> None:
     for label, exprs in _expressions(model):
         unknown = sorted(str(s) for s in exprs.free_symbols if s not in allowed)
         if unknown:
-            problems.append(f"{label}: unknown names {unknown}")
+            problems.append(f"{label}: unknown names {_short(unknown)}")
     if problems:
         raise ModelError(f"{model.source}: " + "; ".join(problems))
 

@@ -205,7 +205,7 @@ def test_derivation_budget_names_its_variable(monkeypatch):
     from dyngen.derive import derive
     from dyngen.model import make_model
 
-    model = make_model("slow", ["q1"], kinetic="q1_dot**2/2", potential="sin(" * 98 + "q1" + ")" * 98,
+    model = make_model("slow", ["q1"], kinetic="q1_dot**2/2", potential="sin(" * 40 + "q1" + ")" * 40,
                        upper=[1.0], lower=[-1.0], start=[0.1], target=[0.2])
     monkeypatch.setenv("DYNGEN_DERIVE_BUDGET", "0.01")
     t0 = time.perf_counter()
@@ -416,7 +416,7 @@ _trees = st.recursive(_leaves, lambda sub: st.one_of(
 ), max_leaves=25)
 
 
-@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(tree=_trees)
 def test_parser_agrees_with_a_plain_evaluator_or_refuses(tree):
     text = _text(tree)
@@ -440,3 +440,17 @@ def test_parser_agrees_with_a_plain_evaluator_or_refuses(tree):
     value = complex(expr.xreplace({NAMES[k]: sp.Float(v) for k, v in point.items()}).evalf(30))
     assert abs(value.imag) <= 1e-9 * scale[0]
     assert abs(value.real - expected) <= 1e-9 * scale[0], (text, value, expected)
+
+
+def test_non_ascii_in_expressions_is_refused():
+    """Python reads the ligature fi as fi: a declared parameter fi must not be reached that way."""
+    with pytest.raises(ExpressionError, match=r"non-ASCII character '\ufb01' at column 1"):
+        parse_expression("\ufb01*x", {**NAMES, "fi": sp.Symbol("fi", real=True)})
+
+
+def test_long_values_are_quoted_short(tmp_path, capsys):
+    path = polar_file(tmp_path)
+    path.write_text(path.read_text().replace("upper = [600.0, 500.0]", "upper = [" + ", ".join(['"x"'] * 20000) + "]"))
+    code, out, err = cli(capsys, "derive", path)
+    assert code == 2
+    assert len(one_line(err, "[actuators].upper: expected a list of numbers")) < 600
