@@ -220,7 +220,8 @@ def cmd_derive(args) -> int:
     if out_dir is not None:
         for fname in sorted(compiled.sources.files):
             text = compiled.sources.files[fname]
-            outputs.write("--output", out_dir / fname, lambda path, text=text: path.write_text(text))
+            if outputs.write("--output", out_dir / fname, lambda path, text=text: path.write_text(text)) is None:
+                break  # one line for the directory, not one per file
     if args.json:
         doc["sources_written"] = [str(p) for p in outputs.written]
         emit_json(doc)

@@ -119,11 +119,14 @@ def test_same_name_rules_from_python():
         make_model("m", ["q 1"], **common)
     with pytest.raises(ModelError, match="finite number"):
         make_model("m", ["q1"], parameters={"k": math.nan}, **common)
+    ok = make_model("m", ["q1"], parameters={"E": 2.0, "I": 3.0}, **dict(common, kinetic="E*I*q1_dot**2/2"))
+    assert ok.parameters == {"E": 2.0, "I": 3.0}  # Young's modulus and an inertia stay usable
 
 
 def test_valid_renamed_model_gives_the_paper_optimum(tmp_path, capsys):
-    """Names E and I stay usable (Young's modulus, inertia); the physics is polar's."""
-    path = polar_file(tmp_path, c2="r", p_mass="E")
+    """Names that look like the generated code's (its CasADi inputs are q, qdot, R, moving)
+    live in another namespace and stay usable: renamed, polar's physics is unchanged."""
+    path = polar_file(tmp_path, name="moving", c2="qdot", p_mass="R")
     code, out, err = cli(capsys, "optimize", path, "--orders", "1,2", "--json")
     assert code == 0, err
     assert abs(json.loads(out)["best"]["T"] - POLAR_P0_T) < 1e-4
@@ -347,6 +350,10 @@ def test_output_directory_that_is_a_file(tmp_path, capsys):
     code, out, err = cli(capsys, "derive", "polar", "--output", blocker)
     assert code == 2
     one_line(err, "--output", "is a file")
+    code, out, err = cli(capsys, "derive", "polar", "--output", blocker / "sub", "--json")
+    assert code == 3
+    assert json.loads(out)["coordinates"] == ["q1", "q2"] and json.loads(out)["sources_written"] == []
+    one_line(err, "--output", "cannot write")
 
 
 # ----------------------------------------- fuzzing: the parser against a plain evaluator
@@ -408,12 +415,15 @@ _leaves = st.one_of(
     st.tuples(st.just("num"), st.sampled_from([1e308, 1e-300, 1e200, 0.0])),
     st.tuples(st.just("var"), st.sampled_from(["x", "y"])),
 )
-_trees = st.recursive(_leaves, lambda sub: st.one_of(
-    st.tuples(st.sampled_from(["+", "-", "*", "/"]), sub, sub),
-    st.tuples(st.just("pow"), sub, st.one_of(st.tuples(st.just("num"), st.integers(-6, 6)), sub)),
-    st.tuples(st.just("neg"), sub),
-    st.tuples(st.just("fun"), st.sampled_from(["sin", "cos", "exp", "sqrt", "log", "atan"]), sub),
-), max_leaves=25)
+def _extend(sub):
+    return st.one_of(
+        st.tuples(st.sampled_from(["+", "-", "*", "/"]), sub, sub),
+        st.tuples(st.just("pow"), sub, st.one_of(st.tuples(st.just("num"), st.integers(-6, 6)), sub)),
+        st.tuples(st.just("neg"), sub),
+        st.tuples(st.just("fun"), st.sampled_from(["sin", "cos", "exp", "sqrt", "log", "atan"]), sub))
+
+
+_trees = st.recursive(_leaves, _extend, max_leaves=25)
 
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
