@@ -74,6 +74,8 @@ class ShootConfig:
         check_setting("max_iterations", self.max_iterations, ShootingError)
         if not isinstance(self.simulate, SimulateConfig):
             raise ShootingError(f"`simulate` must be a SimulateConfig, got {type(self.simulate).__name__}")
+        for name in ("rtol", "atol", "t_max"):  # the ranges the solvers are trusted in
+            check_setting(name, getattr(self.simulate, name), ShootingError, label=f"`simulate.{name}`")
 
 
 @dataclass(frozen=True)

@@ -464,3 +464,11 @@ def test_long_values_are_quoted_short(tmp_path, capsys):
     code, out, err = cli(capsys, "derive", path)
     assert code == 2
     assert len(one_line(err, "[actuators].upper: expected a list of numbers")) < 600
+
+
+def test_integrator_ranges_hold_from_python_too():
+    from dyngen.shoot import ShootConfig
+    from dyngen.simulate import SimulateConfig
+
+    with pytest.raises(ShootingError, match=r"`simulate.atol`: expected a number in \[1e-16"):
+        ShootConfig(simulate=SimulateConfig(atol=1e-300))
