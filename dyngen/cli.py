@@ -92,6 +92,9 @@ def check_flags(args) -> None:
         value = getattr(args, dest, None)
         if value is not None and not value.strip():
             raise CliError(f"{_flag(dest)}: empty value {value!r}")
+    for dest in ("plot", "csv", "output"):
+        if getattr(args, dest, None) == "":
+            raise CliError(f"{_flag(dest)}: empty path")
     for text in getattr(args, "orders", None) or ():
         if not text.strip():
             raise CliError(f"--orders: empty order {text!r}")
