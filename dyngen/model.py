@@ -210,7 +210,11 @@ def validate_model(model: ManipulatorModel) -> None:
     for k, v in model.parameters.items():
         if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not np.isfinite(v):
             problems.append(f"[parameters].{k}: expected a finite number, got {v!r}")
-    b = model.bounds
+    b, t = model.bounds, model.task
+    for key, values in (("[actuators].upper", b.upper), ("[actuators].lower", b.lower), ("[task].start", t.start),
+                        ("[task].target", t.target), ("[task].tolerance", t.tolerance)):
+        if not all(np.isfinite(values)):
+            problems.append(f"{key}: values must be finite, got {_short(list(values))}")
     for key, values in (("upper", b.upper), ("lower", b.lower)):
         if len(values) != n:
             problems.append(f"[actuators].{key}: expected {n} values (one per coordinate), got {len(values)}")
@@ -357,6 +361,12 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
         except ExpressionError as exc:
             raise ModelError(f"{source}: {label}: {exc}") from None
 
+    def numbers(values, label) -> tuple[float, ...]:
+        try:
+            return tuple(float(v) for v in values)
+        except (TypeError, ValueError):
+            raise ModelError(f"{source}: {label}: expected a list of numbers, got {_short(values)}") from None
+
     kinetic_e = expr(kinetic, "[energy].kinetic")
     potential_e = expr(potential, "[energy].potential") if kinetic is not None else None
     if kinetic_e is not None and potential_e is None:
@@ -374,11 +384,13 @@ def make_model(name: str, coordinates: list[str] | tuple[str, ...], *, parameter
     tol = tuple(tolerance) if tolerance is not None else tuple(1e-2 for _ in range(n))
     model = ManipulatorModel(
         name=name, coordinates=coordinates, parameters=parameters,
-        bounds=ActuatorBounds(upper=tuple(map(float, upper)), lower=tuple(map(float, lower))),
-        task=Task(start=tuple(map(float, start)), target=tuple(map(float, target)), tolerance=tuple(map(float, tol))),
+        bounds=ActuatorBounds(upper=numbers(upper, "[actuators].upper"), lower=numbers(lower, "[actuators].lower")),
+        task=Task(start=numbers(start, "[task].start"), target=numbers(target, "[task].target"),
+                  tolerance=numbers(tol, "[task].tolerance")),
         kinetic=kinetic_e, potential=potential_e, generalized_forces=q_forces, mass_matrix=mm, bias=bias_e,
         serial_arm=serial_arm, body_tree=body_tree,
-        limits=None if limits is None else PositionLimits(lower=tuple(map(float, limits[0])), upper=tuple(map(float, limits[1]))),
+        limits=None if limits is None else PositionLimits(lower=numbers(limits[0], "[limits].lower"),
+                                                          upper=numbers(limits[1], "[limits].upper")),
         joint_types=None if joint_types is None else tuple(joint_types),
         description=description, source=source)
     validate_model(model)

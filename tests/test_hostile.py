@@ -472,3 +472,14 @@ def test_integrator_ranges_hold_from_python_too():
 
     with pytest.raises(ShootingError, match=r"`simulate.atol`: expected a number in \[1e-16"):
         ShootConfig(simulate=SimulateConfig(atol=1e-300))
+
+
+def test_python_api_numbers_are_checked():
+    from dyngen.model import make_model
+
+    common = dict(upper=[1.0], lower=[-1.0], start=[0.0], target=[1.0], kinetic="q1_dot**2/2")
+    for key, value, fragment in (("start", [math.nan], r"\[task\].start: values must be finite"),
+                                 ("upper", [math.inf], r"\[actuators\].upper: values must be finite"),
+                                 ("upper", ["a"], r"\[actuators\].upper: expected a list of numbers")):
+        with pytest.raises(ModelError, match=fragment):
+            make_model("m", ["q1"], **dict(common, **{key: value}))
