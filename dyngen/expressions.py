@@ -190,7 +190,7 @@ class _Translator:
 
     def run(self, root: ast.AST) -> sp.Expr:
         self._check_shape(root)
-        # Post-order over "chain" nodes: a maximal +/- or */÷ chain is one node with many operands.
+        # Post-order over "chain" nodes: a maximal +/- or */ chain is one node with many operands.
         results: dict[int, tuple[sp.Expr, float | None]] = {}
         stack: list[tuple[ast.AST, bool]] = [(root, False)]
         while stack:

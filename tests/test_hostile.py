@@ -483,3 +483,11 @@ def test_python_api_numbers_are_checked():
                                  ("upper", ["a"], r"\[actuators\].upper: expected a list of numbers")):
         with pytest.raises(ModelError, match=fragment):
             make_model("m", ["q1"], **dict(common, **{key: value}))
+
+
+def test_derivation_budget_from_the_command_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("DYNGEN_DERIVE_BUDGET", "0.01")
+    path = polar_file(tmp_path, potential="sin(" * 40 + "q1" + ")" * 40)
+    code, out, err = cli(capsys, "derive", path)
+    assert code == 2 and out == ""
+    one_line(err, "derivation of hostile exceeded its time budget of 0.01 s", "DYNGEN_DERIVE_BUDGET=<seconds>")
