@@ -288,7 +288,7 @@ def test_bisection_and_newton_agree_at_a_tight_tol(capsys):
 
 def test_status_follows_the_evidence(compiled_models):
     from dyngen.shoot import ShootConfig, shoot
-    from dyngen.synthesize import _status_from_evidence
+    from dyngen.synthesize import OrderStatus, _status_from_evidence
 
     polar = compiled_models("polar")
     for method in ("newton", "bisection"):
@@ -296,8 +296,9 @@ def test_status_follows_the_evidence(compiled_models):
             res = shoot(polar, (0, 1), (1.0005,), config=ShootConfig(method=method, tol=tol, max_iterations=4))
             assert res.success == (res.max_residual <= tol), (method, tol, res.status, res.max_residual)
     scan = (((1.0,), 2.20), ((1.1,), 2.10))
-    assert _status_from_evidence(2.15, scan, "no neighbour is faster", "optimal", "")[0] == "uncertified"
-    assert _status_from_evidence(2.09, scan, "no neighbour is faster", "optimal", "m") == ("optimal", "m")
+    optimal = OrderStatus.OPTIMAL
+    assert _status_from_evidence(2.15, scan, "no neighbour is faster", optimal, "")[0] is OrderStatus.UNCERTIFIED
+    assert _status_from_evidence(2.09, scan, "no neighbour is faster", optimal, "m") == (optimal, "m")
 
 
 # ------------------------------------------------------ class 6: unwritable outputs
