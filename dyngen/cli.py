@@ -10,7 +10,8 @@ a directory where one is expected) and written after the result is printed; a wr
 fails is reported in one line and never loses the result.
 
 Exit status: 0 success; 1 the computation ran but found no valid result; 2 bad input (one
-line on stderr); 3 the result was printed but an output file could not be written.
+line on stderr), also when the result was printed but an output file could not be written;
+``optimize`` adds 3 (time limit) and 130 (interrupted).
 """
 from __future__ import annotations
 

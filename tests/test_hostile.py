@@ -310,11 +310,11 @@ def test_unwritable_plot_keeps_the_result(tmp_path, capsys):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
     code, out, err = cli(capsys, *SIMULATE, "--plot", blocker / "x.png")
-    assert code == 3
+    assert code == 2  # the result printed, then the output error
     assert "T = 2.12" in out  # the paper's row 7: T = 2.121 s, printed before the error
     one_line(err, "--plot", "cannot write")
     code, out, err = cli(capsys, *SIMULATE, "--plot", blocker / "x.png", "--json")
-    assert code == 3
+    assert code == 2  # the result printed, then the output error
     doc = json.loads(out)
     assert abs(doc["T"] - 2.121) < 1e-3 and doc["figures"] == []
     one_line(err, "--plot")
@@ -335,7 +335,7 @@ def test_inputs_are_never_overwritten(tmp_path, capsys):
     before = model.read_text()
     code, out, err = cli(capsys, "optimize", model, "--orders", "1,2", "--csv", model)
     assert code == 2
-    one_line(err, "is an input file")
+    one_line(err, "--csv", "is an input")
     assert model.read_text() == before
 
 
@@ -352,7 +352,7 @@ def test_output_directory_that_is_a_file(tmp_path, capsys):
     assert code == 2
     one_line(err, "--output", "is a file")
     code, out, err = cli(capsys, "derive", "polar", "--output", blocker / "sub", "--json")
-    assert code == 3
+    assert code == 2  # the result printed, then the output error
     assert json.loads(out)["coordinates"] == ["q1", "q2"] and json.loads(out)["sources_written"] == []
     one_line(err, "--output", "cannot write")
 
