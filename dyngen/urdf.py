@@ -70,12 +70,13 @@ class UrdfRobot:
 
 def coordinate_name(joint: str) -> str:
     """The coordinate name of a URDF joint (see module docstring)."""
-    name = re.sub(r"\W", "_", joint, flags=re.ASCII)
+    from .expressions import MAX_NAME_LENGTH, RESERVED_NAMES
+
+    # The rules of dyngen.expressions.name_problem: no "__", no leading "_", at most 64 characters.
+    name = re.sub(r"_{2,}", "_", re.sub(r"\W", "_", joint, flags=re.ASCII)).lstrip("_")[:MAX_NAME_LENGTH - 3]
     if not name or name[0].isdigit():
         name = "j_" + name
-    from . import model
-
-    if name in RESERVED | set(getattr(model, "FUNCTION_NAMES", ())):
+    if name in RESERVED | RESERVED_NAMES:
         name += "_"
     return name
 
