@@ -501,10 +501,15 @@ def _certify(search: _OrderSearch, u: np.ndarray, T: float, restarts: int,
     """Check u: stationarity of the epigraph problem, the equal-finish residual, the
     boundary, and probes at p +- delta on every coordinate and along the linearised descent
     direction. Returns the certificate and the fastest refuting probe (None if none)."""
-    method = "scan + trust-region SLP on the epigraph form" if search.m else "single joint: no start values"
+    method = ("scan + trust-region SLP on the epigraph form" if search.m else
+              "single joint: no start values" if len(search.moving) else "no joint moves: nothing to search")
     t = search.finish_times(u)
+    residual = math.inf if len(search.moving) else 0.0  # no joint moves: T = 0, nothing finishes
+    if t is not None and t.size == 0:
+        t = None
     active = tuple(int(search.moving[i]) for i in np.flatnonzero(t >= T - ACTIVE_TOL)) if t is not None else ()
-    residual = float(np.max(T - t[t >= T - ACTIVE_TOL])) if t is not None else math.inf
+    if t is not None:
+        residual = float(np.max(T - t[t >= T - ACTIVE_TOL]))
     at_bounds = tuple(f"start {k + 1}: " + ("simultaneous start" if u[k] == 0.0 else "start at the previous joint's stop")
                       for k in range(search.m) if u[k] in (0.0, 1.0))
     stationarity, probes = None, []
