@@ -16,6 +16,7 @@ line on stderr), also when the result was printed but an output file could not b
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import logging
 import math
@@ -34,6 +35,8 @@ EXIT_OUTPUT = EXIT_BAD_INPUT  # the result is printed, an output file could not 
 FLAG_SETTINGS: dict[str, str] = {
     "tol": "tol", "rtol": "rtol", "atol": "atol", "t_max": "t_max", "max_iterations": "max_iterations",
     "scan_points": "scan_points", "workers": "workers", "intervals": "intervals",
+    "time_limit": "time_limit", "max_orders": "max_orders", "verify_budget": "verify_budget",
+    "period": "period", "substeps": "substeps",
 }
 #: Flags naming input files, never to be overwritten by an output.
 INPUT_FLAGS: tuple[str, ...] = ("model",)
@@ -488,16 +491,42 @@ def cmd_optimize(args) -> int:
         if bar is not None:
             bar.close()
 
+    verification = None
+    if result.best is not None and result.status == "optimal" and not args.no_verify:
+        verification = _verify(compiled, result.best, args)
+        if verification.status.name == "SEARCH_NOT_OPTIMAL":  # the status follows the evidence
+            result = dataclasses.replace(result, status="uncertified", message=verification.message)
+
     def figures():
         if plot_dir is not None:
             _optimize_figures(outputs, plot_dir, compiled, result)
         return outputs.written
-    _emit(args, _optimize_json(result) if args.json else None, figures,
-          lambda: _print_optimize(result, compiled.model))
+
+    def text():
+        _print_optimize(result, compiled.model)
+        if verification is not None:
+            diff = "" if verification.difference is None else f" (T_nlp - T = {verification.difference:+.1e} s)"
+            print(f"verification by the fixed-structure NLP: {verification.status.name.lower()}{diff}: "
+                  f"{verification.message}")
+    doc = None
+    if args.json:
+        doc = _optimize_json(result)
+        doc["verification"] = verification.to_dict() if verification is not None else None
+    _emit(args, doc, figures, text)
     if result.output_error:  # the result is printed; the lost file is reported after it
         outputs.errors.append(result.output_error)
-    return outputs.finish({"optimal": 0, "time_limit": EXIT_TIME_LIMIT, "interrupted": EXIT_INTERRUPTED}.get(
-        result.status, EXIT_FAILED))
+    return outputs.finish({"optimal": 0, "uncertified": 0, "time_limit": EXIT_TIME_LIMIT,
+                           "interrupted": EXIT_INTERRUPTED}.get(result.status, EXIT_FAILED))
+
+
+def _verify(compiled, best, args):
+    """The best order checked by the fixed-structure NLP with free start values, within
+    ``--verify-budget`` seconds of IPOPT wall time (inconclusive beyond it)."""
+    from .crosscheck import CrosscheckConfig
+    from .verify import verify_best
+
+    budget = _check_seconds(args.verify_budget, "--verify-budget")
+    return verify_best(compiled, best, config=CrosscheckConfig(ipopt_options={"max_wall_time": float(budget)}))
 
 
 def _optimize_json(result) -> dict:
@@ -830,7 +859,10 @@ def _campaign_flags(p) -> None:
     p.add_argument("--resume", metavar="FILE", help="continue the search stopped in this stream file")
     p.add_argument("--progress", action="store_true", help="show the progress bar even when stderr is not a terminal")
     p.add_argument("--dask", metavar="ADDRESS", help="run orders on a Dask scheduler (host:port) or 'local'")
-    p.add_argument("--no-verify", action="store_true", help="skip the NLP check of the best order (where the search makes one)")
+    p.add_argument("--no-verify", action="store_true",
+                   help="skip the check of the best order by the fixed-structure NLP (IPOPT)")
+    p.add_argument("--verify-budget", type=float, default=60.0, metavar="S",
+                   help="IPOPT wall-time budget of that check in s (default 60); beyond it the check is inconclusive")
 
 
 def _extend_parser(add) -> None:

@@ -41,6 +41,11 @@ SETTINGS: dict[str, Setting] = {
     "workers": Setting(int, 1, 256, "parallel processes"),
     "intervals": Setting(int, 2, 100_000, "control intervals of the NLP"),
     "start_tol": Setting(float, 1e-14, 1.0, "tolerance on the start values"),
+    "time_limit": Setting(float, 1e-3, 1e7, "wall-time limit of a search in s"),
+    "max_orders": Setting(int, 1, 10**12, "largest number of start orders a search may visit"),
+    "verify_budget": Setting(float, 1e-3, 1e6, "IPOPT wall-time budget of the NLP check in s"),
+    "period": Setting(float, 1e-7, 1.0, "control period in s"),
+    "substeps": Setting(int, 1, 100_000, "plant integration steps per control period"),
 }
 
 

@@ -202,3 +202,23 @@ def test_linear_minimax_matches_scipy_linprog():
                       bounds=list(zip(lo, hi)) + [(None, None)], method="highs")
         ref_value = float(np.max(t + G @ np.clip(ref.x[:m], lo, hi)))  # HiGHS's s is feasible to 1e-7 only
         assert value <= ref_value + 1e-12 * max(1.0, abs(ref_value)), (trial, value, ref_value)
+
+
+def test_optimize_cli_verifies_the_best_order_unless_told_not_to():
+    """`optimize --json` carries the NLP check of the best order (polar agrees to 1e-6 s);
+    `--no-verify` leaves it out."""
+    import json
+    import subprocess
+    import sys
+
+    def run(*flags):
+        proc = subprocess.run([sys.executable, "-m", "dyngen", "optimize", "polar", "--json", *flags],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    doc = run()
+    v = doc["verification"]
+    assert v["status"] == "agrees" and abs(v["difference"]) <= 1e-6 and doc["status"] == "optimal"
+    assert abs(v["T_search"] - doc["best"]["T"]) == 0.0
+    assert run("--no-verify")["verification"] is None
