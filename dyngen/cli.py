@@ -897,7 +897,7 @@ def _extend_parser(add) -> None:
             p.add_argument("--orders", nargs="+", metavar="ORDER", help="orders to search, e.g. 1,2 2,1")
             p.add_argument("--plot", metavar="DIR", help="write figures of the optimum and of T against p")
             p.add_argument("--workers", type=int, default=1, help="parallel processes over orders")
-            p.add_argument("--scan-points", type=int, default=21, help="start values scanned per coordinate")
+            p.add_argument("--scan-points", type=int, default=7, help="start values scanned per coordinate (default 7)")
             p.add_argument("--tol", type=float, help="shooting tolerance on |F - q^f| (default 1e-10)")
             _campaign_flags(p)
             integrator(p)
@@ -912,7 +912,7 @@ def _extend_parser(add) -> None:
     p.add_argument("--dask", metavar="ADDRESS", help="run on a Dask scheduler (host:port) or 'local'")
     p.add_argument("--max-orders", type=int, default=None, help="refuse tasks with more orders (default 5040)")
     p.add_argument("--progress", action="store_true", help="show the progress bar even when stderr is not a terminal")
-    p.add_argument("--scan-points", type=int, default=21, help="start values scanned per coordinate")
+    p.add_argument("--scan-points", type=int, default=7, help="start values scanned per coordinate (default 7)")
     p.add_argument("--tol", type=float, help="shooting tolerance on |F - q^f| (default 1e-10)")
     integrator(p)
 
@@ -921,7 +921,7 @@ def _extend_parser(add) -> None:
     p.add_argument("--intervals", type=int, default=200, help="control intervals of the free NLP (default 200)")
     p.add_argument("--plot", metavar="DIR", help="overlay the three motions (PNG)")
     p.add_argument("--workers", type=int, default=1)
-    p.add_argument("--scan-points", type=int, default=21)
+    p.add_argument("--scan-points", type=int, default=7, help="start values scanned per coordinate (default 7)")
     p.add_argument("--tol", type=float)
     integrator(p)
 
