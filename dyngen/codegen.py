@@ -30,6 +30,8 @@ GENERATOR_VERSION = "2"  # bump when the generated code changes for the same mod
 TEMPLATES = ("c/dyngen_model.h.jinja",)
 #: The static P-control driver, copied as it is into every build.
 DRIVER = "c/dyngen_pcontrol.c"
+#: Static sources built with the driver: the shooting solver (one call per solve).
+STATIC_SOURCES = (DRIVER, "c/dyngen_shoot.c")
 
 @dataclass(frozen=True)
 class GeneratedSources:
@@ -102,12 +104,13 @@ def generate(eom: EquationsOfMotion, functions: ModelFunctions) -> GeneratedSour
 
 def runtime_sources(method: str = DEFAULT_METHOD) -> dict[str, str]:
     """The model-independent simulator sources: the ABI header and the integrator header,
-    rendered from the Python tables of :mod:`dyngen.pcontrol`, and the static driver."""
+    rendered from the Python tables of :mod:`dyngen.pcontrol`, and the static driver and
+    shooting solver."""
     integrator = INTEGRATORS[method]
     return {
         "dyngen_abi.h": render_template("c/dyngen_abi.h.jinja", abi_context()),
         "dyngen_integrator.h": render_template(integrator.template, integrator.context()),
-        Path(DRIVER).name: (TEMPLATE_DIR / DRIVER).read_text(),
+        **{Path(f).name: (TEMPLATE_DIR / f).read_text() for f in STATIC_SOURCES},
     }
 
 

@@ -15,13 +15,18 @@ Two methods, both making one compiled simulation per evaluation of F:
   on any joint whose Newton step would leave its travel. Converges to ``tol`` (1e-10 by
   default).
 
+Both run in one call into C (``dyngen_shoot``, :mod:`dyngen.cshoot`) when the simulator has a
+native shooter (the compiled backend), and as the Python loops below over
+:meth:`Simulator.final` otherwise; the two give the same statuses, iterates and counts.
+
 Joint indices are 0-based here.
 """
 from __future__ import annotations
 
 import enum
+import functools
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -32,6 +37,10 @@ from .simulate import PControl, SimulateConfig, SimulationResult, SimulationStat
 FD_STEP = 1e-7  # forward-difference step in normalised switching values
 MAX_BACKTRACKS = 30
 MAX_HALVINGS = 60  # bisection halvings of one switching value (2^-60 of its travel)
+N_RETREATS = 2  # Newton: failed starts answered by x = (x + guess) / 2 ...
+N_RESTARTS = 18  # ... and then by fixed pseudo-random points (_restarts)
+#: Where the shooting runs: ``auto`` (native if the simulator has a shooter, else Python).
+ENGINES = ("auto", "native", "python")
 
 #: How shooting's messages name the control's fields (1-based, as the CLI's).
 SHOOT_NAMES = ControlNames(order="`order`", start_values="`start`", switch_values="`switch`", base=1)
@@ -46,18 +55,29 @@ class ShootingStatus(enum.Enum):
     STALLED = "the residual stopped decreasing before reaching the tolerance (no P-control with this order and start values?)"
 
 
+#: Status codes of the C shooting solver: the index of a status in this tuple.
+SHOOTING_CODES: tuple[ShootingStatus, ...] = tuple(ShootingStatus)
+
+
 @dataclass(frozen=True)
 class ShootConfig:
     """Shooting settings.
 
     ``tol``: Newton's tolerance on max|F_i - q_i^f| (rad or m); ``None`` for bisection means
-    the task's eps (eq. 9). ``simulate`` is the integrator configuration.
+    the task's eps (eq. 9). ``simulate`` is the integrator configuration. ``engine``: where
+    the solve runs, one of :data:`ENGINES` (``native``: in one C call, an error if the
+    simulator has no native shooter; ``python``: the Python loop over ``Simulator.final``).
     """
 
     method: str = "newton"
     tol: float | None = 1e-10
     max_iterations: int = 60
     simulate: SimulateConfig = SimulateConfig()
+    engine: str = "auto"
+
+    def __post_init__(self):
+        if self.engine not in ENGINES:
+            raise ShootingError(f"`engine` {self.engine!r} is unknown (choose from {', '.join(ENGINES)})")
 
 
 @dataclass(frozen=True)
@@ -136,14 +156,24 @@ def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
     return decel / (accel + decel)
 
 
+@functools.lru_cache(maxsize=None)
+def _restarts(m: int) -> np.ndarray:
+    """Newton's restart points after failed starts, (N_RESTARTS, m): row k uniform in
+    [0.05, 0.95) from the generator seeded N_RETREATS + 1 + k (read-only)."""
+    rows = np.ascontiguousarray([np.random.default_rng(N_RETREATS + 1 + k).uniform(0.05, 0.95, m)
+                                 for k in range(N_RESTARTS)], dtype=float).reshape(N_RESTARTS, m)
+    rows.flags.writeable = False
+    return rows
+
+
 def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
     """Damped, projected Newton; returns (x, r, iterations, status)."""
     r = p.residual(x)
     trials = 0
-    while r is None and trials < 20:  # find a point where the simulation succeeds
+    while r is None and trials < N_RETREATS + N_RESTARTS:  # find a point where the simulation succeeds
         trials += 1
-        x = 0.5 * (x + initial_switch_fraction(p.sim.model, p.moving)) if trials < 3 else np.clip(
-            np.random.default_rng(trials).uniform(0.05, 0.95, x.size), 0, 1)
+        x = (0.5 * (x + initial_switch_fraction(p.sim.model, p.moving)) if trials <= N_RETREATS
+             else _restarts(x.size)[trials - N_RETREATS - 1].copy())
         r = p.residual(x)
     if r is None:
         return x, None, 0, ShootingStatus.SIMULATION_FAILED
@@ -263,16 +293,22 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
     else:
         tol_abs = np.full(p.moving.size, config.tol)
     tol = tol_abs / np.abs(p.travel)
+    shooter = None if config.engine == "python" or p.moving.size == 0 else sim.shooter()
+    if config.engine == "native" and shooter is None and p.moving.size:
+        raise ShootingError(f"`engine` 'native': the {type(sim).__name__} backend has no native "
+                            "shooting solver (use engine 'auto' or 'python')")
+    guess = initial_switch_fraction(model, p.moving)
+    x0 = guess
+    if config.method == "newton" and initial is not None:
+        x0 = np.clip((np.asarray(initial, float)[p.moving] - p.q0[p.moving]) / p.travel, 0.0, 1.0)
+    if shooter is not None:
+        return _native(shooter, p, config, tol, guess, x0, full_result, t0)
     if p.moving.size == 0:
         x, r, iterations, status = np.zeros(0), np.zeros(0), 0, ShootingStatus.CONVERGED
     elif config.method == "bisection":
         x, r, iterations, status = _bisection(p, tol, config.max_iterations)
     else:
-        if initial is not None:
-            x0 = np.clip((np.asarray(initial, float)[p.moving] - p.q0[p.moving]) / p.travel, 0.0, 1.0)
-        else:
-            x0 = initial_switch_fraction(model, p.moving)
-        x, r, iterations, status = _newton(p, x0, tol, config.max_iterations)
+        x, r, iterations, status = _newton(p, x0.copy(), tol, config.max_iterations)
     switch = p.switch_values(x)
     simulation = None
     if full_result:
@@ -283,14 +319,33 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
         state = sim.final(order, start_values, switch)
         p.simulations += 1
         final, T, sim_status = state.F.copy(), state.T, state.status
+    return _result(p, config, status, switch, final, T, iterations, p.simulations, simulation, sim_status, t0)
+
+
+def _native(shooter, p: _Problem, config: ShootConfig, tol: np.ndarray, guess: np.ndarray,
+            x0: np.ndarray, full_result: bool, t0: float) -> ShootingResult:
+    """The whole solve in one call of the simulator's native shooter, then the same result."""
+    out = shooter.solve(config.method, p.order, p.start_values, p.moving, tol, guess, x0,
+                        max_iterations=config.max_iterations, fd_step=FD_STEP, max_backtracks=MAX_BACKTRACKS,
+                        max_halvings=MAX_HALVINGS, n_retreats=N_RETREATS, restarts=_restarts(p.moving.size))
+    simulation = shooter.last_simulation() if full_result else None
+    state = out.state
+    final = simulation.final if full_result else state.F.copy()
+    return _result(p, config, SHOOTING_CODES[out.code], out.switch_values, final, state.T, out.iterations,
+                   out.simulations, simulation, state.status, t0)
+
+
+def _result(p: _Problem, config: ShootConfig, status: ShootingStatus, switch: np.ndarray, final: np.ndarray,
+            T: float, iterations: int, simulations: int, simulation: SimulationResult | None,
+            sim_status: SimulationStatus, t0: float) -> ShootingResult:
     residual = final - p.qf
     message = status.value
     if sim_status is not SimulationStatus.SUCCESS:
         message += f"; simulation: {sim_status.name}: {sim_status.value}"
-    return ShootingResult(status=status, message=message, method=config.method, order=tuple(order),
-                          start_values=tuple(float(v) for v in start_values), switch_values=switch,
+    return ShootingResult(status=status, message=message, method=config.method, order=p.order,
+                          start_values=tuple(float(v) for v in p.start_values), switch_values=switch,
                           final=final, residual=residual, T=float(T), iterations=iterations,
-                          simulations=p.simulations, seconds=time.perf_counter() - t0, simulation=simulation,
+                          simulations=simulations, seconds=time.perf_counter() - t0, simulation=simulation,
                           simulation_status=sim_status)
 
 

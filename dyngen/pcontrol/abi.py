@@ -1,10 +1,13 @@
 """The binary interface between Python and the compiled simulator, defined once.
 
-:data:`IO_FIELDS` is the layout of the C struct ``dyngen_sim_io``; :class:`SimIO` (ctypes)
-and the header ``dyngen_abi.h`` (rendered from ``templates/c/dyngen_abi.h.jinja``) are both
-built from it, together with the status codes, modes and event kinds of
-:mod:`dyngen.pcontrol.types`. Change a table here and bump :data:`ABI_VERSION`; nothing
-else is synced by hand. Matrices are row-major [rows][NQ]; joints are 0-based.
+:data:`IO_FIELDS` is the layout of the C struct ``dyngen_sim_io`` (one simulation) and
+:data:`SHOOT_FIELDS` that of ``dyngen_shoot_io`` (one shooting solve, ``dyngen_shoot``);
+:class:`SimIO` and :class:`ShootIO` (ctypes) and the header ``dyngen_abi.h`` (rendered from
+``templates/c/dyngen_abi.h.jinja``) are all built from them, together with the status
+codes, modes and event kinds of :mod:`dyngen.pcontrol.types`, the shooting methods of
+:data:`SHOOT_METHODS` and the shooting statuses of :class:`dyngen.shoot.ShootingStatus`.
+Change a table here and bump :data:`ABI_VERSION`; nothing else is synced by hand. Matrices
+are row-major [rows][NQ] (or [rows][m] over the m moving joints); joints are 0-based.
 """
 from __future__ import annotations
 
@@ -13,7 +16,7 @@ import ctypes
 from .types import PIVOT_RATIO_MIN, STATUS_CODES, EventKind, Mode
 
 #: Bumped whenever IO_FIELDS or an enum changes; a library of another version is rebuilt.
-ABI_VERSION = 2
+ABI_VERSION = 3
 #: Codes of the driver outside SimulationStatus.
 EXTRA_CODES = {"BAD_INPUT": -1, "RUNNING": 100}
 
@@ -68,11 +71,52 @@ IO_FIELDS: tuple[tuple[str, str, str], ...] = (
 #: First output field (everything before it is an input).
 FIRST_OUTPUT = "status"
 
+#: Shooting methods of ``dyngen_shoot`` (C: ``SHOOT_<NAME>`` = index); dyngen.shoot.METHODS.
+SHOOT_METHODS: tuple[str, ...] = ("newton", "bisection")
+
+#: (C type, name, comment) of each field of ``dyngen_shoot_io``, in order. The unknowns are
+#: the normalised switching values x_k = (q^s - q^0) / (q^f - q^0) of the moving joints
+#: moving[k], k < m (dyngen.shoot).
+SHOOT_FIELDS: tuple[tuple[str, str, str], ...] = (
+    # inputs
+    ("dyngen_sim_io *", "sim", "one simulation's io: task, bounds, order, start values, integrator "
+                               "settings and output buffers (its switch_values are the solve's)"),
+    ("int", "method", "a SHOOT_* method"),
+    ("int", "m", "number of moving joints (= sim->n_order)"),
+    ("const int *", "moving", "[m] the moving joints, increasing"),
+    ("const double *", "tol", "[m] tolerance on |F - q^f| / |q^f - q^0|"),
+    ("const double *", "guess", "[m] constant-inertia guess (bisection's start, Newton's retreat)"),
+    ("int", "max_iterations", "Newton iterations or bisection sweeps"),
+    ("double", "fd_step", "forward-difference step in x (Newton)"),
+    ("int", "max_backtracks", "line-search halvings of a Newton step"),
+    ("int", "max_halvings", "bisection halvings of one switching value"),
+    ("int", "n_retreats", "Newton: failed starts answered by x = (x + guess) / 2"),
+    ("int", "n_restarts", "Newton: further failed starts answered by the rows of restarts"),
+    ("const double *", "restarts", "[n_restarts][m] fixed restart points"),
+    ("double *", "x", "[m] in: Newton's start; out: the solution"),
+    # outputs
+    ("int", "status", "a SH_* code"),
+    ("int", "iterations", "Newton iterations or bisection sweeps done"),
+    ("int", "simulations", "simulations, the last one at the solution (its results stay in sim)"),
+    ("double *", "switch_values", "[NQ] q^s of the solution"),
+)
+#: First output field of ``dyngen_shoot_io``.
+SHOOT_FIRST_OUTPUT = "status"
+
 
 class SimIO(ctypes.Structure):
     """ctypes mirror of ``dyngen_sim_io``, built from :data:`IO_FIELDS`."""
 
     _fields_ = [(name, _CTYPES[ctype]) for ctype, name, _ in IO_FIELDS]
+
+
+_CTYPES["dyngen_sim_io *"] = ctypes.POINTER(SimIO)
+
+
+class ShootIO(ctypes.Structure):
+    """ctypes mirror of ``dyngen_shoot_io``, built from :data:`SHOOT_FIELDS`."""
+
+    _fields_ = [(name, _CTYPES[ctype]) for ctype, name, _ in SHOOT_FIELDS]
 
 
 def status_enum() -> list[tuple[str, int]]:
@@ -81,17 +125,32 @@ def status_enum() -> list[tuple[str, int]]:
             + [(f"ST_{name}", code) for name, code in EXTRA_CODES.items()])
 
 
-def abi_context() -> dict:
-    """Template context of ``dyngen_abi.h.jinja``."""
-    fields = [{"ctype": c, "name": n, "comment": d, "output": False} for c, n, d in IO_FIELDS]
-    first = [f["name"] for f in fields].index(FIRST_OUTPUT)
+def shoot_status_enum() -> list[tuple[str, int]]:
+    """(C name, code) of every shooting status: ``SH_CONVERGED = 0``, ... (the index in
+    :class:`dyngen.shoot.ShootingStatus`)."""
+    from ..shoot import SHOOTING_CODES  # the shooting module imports this package
+
+    return [(f"SH_{s.name}", code) for code, s in enumerate(SHOOTING_CODES)]
+
+
+def _fields(table, first_output: str) -> list[dict]:
+    fields = [{"ctype": c, "name": n, "comment": d, "output": False} for c, n, d in table]
+    first = [f["name"] for f in fields].index(first_output)
     for f in fields[first:]:
         f["output"] = True
+    return fields
+
+
+def abi_context() -> dict:
+    """Template context of ``dyngen_abi.h.jinja``."""
     return {
         "abi_version": ABI_VERSION,
         "pivot_ratio_min": repr(PIVOT_RATIO_MIN),
         "statuses": status_enum(),
         "modes": [(f"MODE_{m.name}", int(m)) for m in Mode],
         "event_kinds": [(f"EV_{k.name}", int(k)) for k in EventKind],
-        "fields": fields,
+        "fields": _fields(IO_FIELDS, FIRST_OUTPUT),
+        "shoot_methods": [(f"SHOOT_{name.upper()}", code) for code, name in enumerate(SHOOT_METHODS)],
+        "shoot_statuses": shoot_status_enum(),
+        "shoot_fields": _fields(SHOOT_FIELDS, SHOOT_FIRST_OUTPUT),
     }

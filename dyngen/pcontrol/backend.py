@@ -23,7 +23,12 @@ Contract for implementers (in the manner of scipy's ``OdeSolver``):
    :func:`~dyngen.pcontrol.validate_control` and the sample times, then returns the full
    result (events, holding forces, counters, and the trajectory sampled at
    ``sample_times`` from the dense output).
-5. Both follow DESIGN.md section 2 (:mod:`dyngen.pcontrol.semantics`): the relay forces,
+5. Optionally, a backend solves a whole shooting problem in one call: register a shooter
+   class (``__init__(simulator)``, ``solve(...)`` as :class:`dyngen.cshoot.CompiledShooter`)
+   for the simulator class in :data:`SHOOTERS`; :meth:`Simulator.shooter` finds it, and
+   :func:`dyngen.shoot.shoot` uses it instead of its Python loop over ``final``. It must
+   give the Python loop's statuses, iterates and counts (tests/test_shoot_c.py).
+6. Both follow DESIGN.md section 2 (:mod:`dyngen.pcontrol.semantics`): the relay forces,
    the start rules, the events of :mod:`dyngen.pcontrol.events`, ``moving`` = sign_i for
    the moving joints and 0 for held ones, and the statuses' causes. Two backends given the
    same control agree on status, F, T and the event times to the integrator's accuracy
@@ -48,6 +53,10 @@ from .types import FinalState, PControl, SimulationResult
 BACKENDS: dict[str, str] = {
     "compiled": "dyngen.simulate:CompiledSimulator",
     "reference": "dyngen.reference:ReferenceSimulator",
+}
+#: Simulator class ("module:Class") -> "module:Class" of its native shooting solver.
+SHOOTERS: dict[str, str] = {
+    "dyngen.simulate:CompiledSimulator": "dyngen.cshoot:CompiledShooter",
 }
 _WARNED: list[bool] = []  # the no-library fallback warns once per process
 
@@ -85,10 +94,14 @@ class SimulateConfig:
             raise SimulationError("; ".join(problems))
 
 
+def _load(target: str):
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
 def backend_class(name: str) -> type[Simulator]:
     """The class registered as ``name`` in :data:`BACKENDS`."""
-    module, _, attr = BACKENDS[name].partition(":")
-    return getattr(importlib.import_module(module), attr)
+    return _load(BACKENDS[name])
 
 
 def select_backend(compiled: Any, config: SimulateConfig) -> str:
@@ -120,6 +133,19 @@ class Simulator(abc.ABC):
         if cls is Simulator:
             cls = backend_class(select_backend(compiled, config))
         return super().__new__(cls)
+
+    def shooter(self) -> Any | None:
+        """The native shooting solver of this backend (:data:`SHOOTERS`), built once per
+        simulator, or None: shooting then loops over :meth:`final` in Python."""
+        try:
+            return self.__dict__["_shooter"]
+        except KeyError:
+            pass
+        cls = type(self)
+        target = SHOOTERS.get(f"{cls.__module__}:{cls.__qualname__}")
+        shooter = _load(target)(self) if target is not None else None
+        self.__dict__["_shooter"] = shooter
+        return shooter
 
     @abc.abstractmethod
     def final(self, order, start_values, switch_values) -> FinalState:
