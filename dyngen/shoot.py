@@ -27,6 +27,7 @@ import enum
 import functools
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -123,11 +124,7 @@ class _Problem:
     def __init__(self, sim: Simulator, order, start_values):
         model = sim.model
         self.sim, self.order, self.start_values = sim, tuple(order), tuple(start_values)
-        self.q0 = np.asarray(model.task.start, float)
-        self.qf = np.asarray(model.task.target, float)
-        self.moving = np.array(sorted(self.order), dtype=int)
-        self.travel = (self.qf - self.q0)[self.moving]
-        self.switch = self.q0.copy()
+        self.q0, self.qf, self.moving, self.travel, self.guess = _layout(model.task, model.bounds, self.order)
         self.simulations = 0
         self.last_status = SimulationStatus.SUCCESS
 
@@ -145,6 +142,19 @@ class _Problem:
         if state.status not in COMPLETE or not np.all(np.isfinite(state.F)):
             return None
         return (state.F[self.moving] - self.qf[self.moving]) / self.travel
+
+
+@functools.lru_cache(maxsize=4096)
+def _layout(task, bounds, order: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """q^0, q^f, the moving joints (increasing), their travel and initial_switch_fraction, for
+    one task, bounds and order (read-only arrays; a shooting solve's per-call set-up)."""
+    q0, qf = np.asarray(task.start, float), np.asarray(task.target, float)
+    moving = np.array(sorted(order), dtype=int)
+    guess = initial_switch_fraction(SimpleNamespace(task=task, bounds=bounds), moving)
+    arrays = (q0, qf, moving, (qf - q0)[moving], guess)
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
 
 
 def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
@@ -172,7 +182,7 @@ def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
     trials = 0
     while r is None and trials < N_RETREATS + N_RESTARTS:  # find a point where the simulation succeeds
         trials += 1
-        x = (0.5 * (x + initial_switch_fraction(p.sim.model, p.moving)) if trials <= N_RETREATS
+        x = (0.5 * (x + p.guess) if trials <= N_RETREATS
              else _restarts(x.size)[trials - N_RETREATS - 1].copy())
         r = p.residual(x)
     if r is None:
@@ -219,7 +229,7 @@ def _bisection(p: _Problem, tol: np.ndarray, max_iterations: int):
     ``max_iterations`` bounds the sweeps over the joints.
     """
     m = p.moving.size
-    x = initial_switch_fraction(p.sim.model, p.moving)
+    x = p.guess.copy()
     position = {int(j): k for k, j in enumerate(p.moving)}
     sequence = [position[int(j)] for j in p.order]
     r = p.residual(x)
@@ -297,7 +307,7 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
     if config.engine == "native" and shooter is None and p.moving.size:
         raise ShootingError(f"`engine` 'native': the {type(sim).__name__} backend has no native "
                             "shooting solver (use engine 'auto' or 'python')")
-    guess = initial_switch_fraction(model, p.moving)
+    guess = p.guess
     x0 = guess
     if config.method == "newton" and initial is not None:
         x0 = np.clip((np.asarray(initial, float)[p.moving] - p.q0[p.moving]) / p.travel, 0.0, 1.0)

@@ -12,7 +12,8 @@
  * pivot) with moving[i] = sign_i for a moving joint and 0 for a held one.
  *
  * simulate_core() is the whole simulation on a caller-owned sim_t; dyngen_simulate() is
- * its one exported wrapper, and further entry points (a shooting solve in one call) reuse it.
+ * its one exported wrapper, which the shooting solver (dyngen_shoot.c) calls once per
+ * evaluation of F.
  */
 #include <math.h>
 #include <stddef.h>
