@@ -124,7 +124,11 @@ class _Problem:
     def __init__(self, sim: Simulator, order, start_values):
         model = sim.model
         self.sim, self.order, self.start_values = sim, tuple(order), tuple(start_values)
-        self.q0, self.qf, self.moving, self.travel, self.guess = _layout(model.task, model.bounds, self.order)
+        try:
+            layout = _layout(model.task, model.bounds, self.order)
+        except TypeError:  # a task or bounds holding lists: not hashable, not cached
+            layout = _layout.__wrapped__(model.task, model.bounds, self.order)
+        self.q0, self.qf, self.moving, self.travel, self.guess = layout
         self.simulations = 0
         self.last_status = SimulationStatus.SUCCESS
 
@@ -176,6 +180,41 @@ def _restarts(m: int) -> np.ndarray:
     return rows
 
 
+def _solve(J: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+    """y with J y = r by Gaussian elimination with partial pivoting (the first largest
+    |pivot|), or None if a pivot is exactly zero (LAPACK's singular case).
+
+    The operations, in their order, of ``solve()`` in ``templates/c/dyngen_shoot.c``: the
+    Python and C shootings take bit-identical Newton steps (a near-singular J near a stall
+    would otherwise amplify two libraries' different roundings into different iterates).
+    """
+    A, b = J.tolist(), r.tolist()
+    m = len(b)
+    for c in range(m):
+        piv = c
+        for i in range(c + 1, m):
+            if abs(A[i][c]) > abs(A[piv][c]):
+                piv = i
+        if A[piv][c] == 0.0:
+            return None
+        if piv != c:
+            A[c], A[piv] = A[piv], A[c]
+            b[c], b[piv] = b[piv], b[c]
+        row = A[c]
+        for i in range(c + 1, m):
+            other = A[i]
+            factor = other[c] / row[c]
+            for k in range(c + 1, m):
+                other[k] -= factor * row[k]
+            b[i] -= factor * b[c]
+    for c in range(m - 1, -1, -1):
+        v = b[c]
+        for k in range(c + 1, m):
+            v -= A[c][k] * b[k]
+        b[c] = v / A[c][c]
+    return np.array(b)
+
+
 def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
     """Damped, projected Newton; returns (x, r, iterations, status)."""
     r = p.residual(x)
@@ -201,10 +240,8 @@ def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
                 xh[j] += h
                 rh = p.residual(xh)
             J[:, j] = (rh - r) / h if rh is not None else 0.0
-        try:
-            dx = -np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            dx = -r  # F_i increases with q_i^s: fall back to a diagonal step
+        y = _solve(J, r)
+        dx = -r if y is None else -y  # singular: F_i increases with q_i^s, a diagonal step
         if not np.all(np.isfinite(dx)):
             dx = -r
         norm = np.max(np.abs(r) / tol)

@@ -89,6 +89,10 @@ def test_held_joints_and_three_moving_joints(method, tol, compiled_models):
     # every start fails (joint 2 starts with joint 1 and stalls): retreats and all restarts
     ("planar2r", (0, 1), (-1.5707963267948966,), "newton", 1e-10, ShootingStatus.SIMULATION_FAILED),
     ("planar2r", (1, 0), (0.39269908169872414,), "bisection", None, ShootingStatus.SIMULATION_FAILED),
+    # a long stall among near-singular Jacobians (hundreds of simulations): the steps are
+    # bit-identical, else two roundings of the linear solve would end at different points
+    ("planar3", (2, 0, 1), (0.2, -1.2374629934615633), "newton", 1e-10, ShootingStatus.STALLED),
+    ("planar3", (0, 1, 2), (-1.2374629934615633, 0.3), "newton", 1e-10, ShootingStatus.STALLED),
 ])
 def test_failures_agree(name, order, p, method, tol, status, compiled_models):
     c, py = _both(compiled_models(name), order, p, method=method, tol=tol)
@@ -132,6 +136,17 @@ def test_engines_select_the_loop(compiled_models):
         shoot(compiled, (0, 1), (1.011,), simulator=reference, config=ShootConfig(engine="native"))
     with pytest.raises(ShootingError, match="`engine` 'gpu' is unknown"):
         ShootConfig(engine="gpu")
+
+
+def test_python_linear_solve_against_numpy(rng):
+    """dyngen.shoot._solve (the C solve's operations) against LAPACK, and its singular case."""
+    from dyngen.shoot import _solve
+
+    for m in range(1, 7):
+        J, r = rng.normal(size=(m, m)), rng.normal(size=m)
+        np.testing.assert_allclose(_solve(J, r), np.linalg.solve(J, r), rtol=1e-9, atol=1e-12)
+    assert _solve(np.array([[1.0, 2.0], [2.0, 4.0]]), np.ones(2)) is None
+    assert _solve(np.zeros((1, 1)), np.ones(1)) is None
 
 
 def test_methods_and_statuses_tables():

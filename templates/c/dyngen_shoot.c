@@ -20,6 +20,14 @@
 #include <stddef.h>
 #include <string.h>
 
+/* No fused multiply-adds: the Python shooting rounds every product and sum on its own, and
+ * both must take bit-identical steps (also under -march flags with FMA). */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+#pragma GCC optimize("fp-contract=off")
+#endif
+
 #include "dyngen_abi.h"
 #include "dyngen_model.h"
 
@@ -87,8 +95,9 @@ static double scaled_norm(const shoot_t *p, const double *r)
     return norm;
 }
 
-/* Solve A y = b (A: m x m row-major, destroyed) by Gaussian elimination with partial
- * pivoting; 0 if a pivot is exactly zero (LAPACK's singular case). */
+/* Solve A y = b (A: m x m row-major, destroyed; y into b) by Gaussian elimination with
+ * partial pivoting (the first largest |pivot|); 0 if a pivot is exactly zero (LAPACK's
+ * singular case). dyngen.shoot._solve does the same operations in the same order. */
 static int solve(int m, double *A, double *b)
 {
     for (int c = 0; c < m; ++c) {
