@@ -31,6 +31,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from . import cshoot  # noqa: F401  (the compiled backend's native shooter, loaded with this module)
 from .errors import ShootingError
 from .pcontrol import COMPLETE, ControlNames, validate_control
 from .simulate import PControl, SimulateConfig, SimulationResult, SimulationStatus, Simulator
@@ -170,12 +171,25 @@ def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
     return decel / (accel + decel)
 
 
+def _restart_table(m: int) -> np.ndarray:
+    rows = np.ascontiguousarray([np.random.default_rng(N_RETREATS + 1 + k).uniform(0.05, 0.95, m)
+                                 for k in range(N_RESTARTS)], dtype=float).reshape(N_RESTARTS, m)
+    rows.flags.writeable = False
+    return rows
+
+
+#: The restart points of up to 16 moving joints, drawn once at import (a solve must not pay
+#: the generators' set-up): the first m draws of a generator do not depend on how many follow.
+_RESTART_TABLE = _restart_table(16)
+
+
 @functools.lru_cache(maxsize=None)
 def _restarts(m: int) -> np.ndarray:
     """Newton's restart points after failed starts, (N_RESTARTS, m): row k uniform in
-    [0.05, 0.95) from the generator seeded N_RETREATS + 1 + k (read-only)."""
-    rows = np.ascontiguousarray([np.random.default_rng(N_RETREATS + 1 + k).uniform(0.05, 0.95, m)
-                                 for k in range(N_RESTARTS)], dtype=float).reshape(N_RESTARTS, m)
+    [0.05, 0.95) from the generator seeded N_RETREATS + 1 + k (read-only, C-contiguous)."""
+    if m > _RESTART_TABLE.shape[1]:
+        return _restart_table(m)
+    rows = np.ascontiguousarray(_RESTART_TABLE[:, :m])
     rows.flags.writeable = False
     return rows
 

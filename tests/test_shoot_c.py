@@ -149,6 +149,19 @@ def test_python_linear_solve_against_numpy(rng):
     assert _solve(np.zeros((1, 1)), np.ones(1)) is None
 
 
+@pytest.mark.parametrize("m", [1, 3, 17])
+def test_restart_points_are_the_seeded_draws(m):
+    """Newton's restarts after failed starts: trial t (3..20) starts from
+    default_rng(t).uniform(0.05, 0.95, m), whatever the number of moving joints."""
+    from dyngen.shoot import N_RESTARTS, N_RETREATS, _restarts
+
+    table = _restarts(m)
+    assert table.shape == (N_RESTARTS, m) and table.flags.c_contiguous
+    for k in range(N_RESTARTS):
+        trial = N_RETREATS + 1 + k
+        np.testing.assert_array_equal(table[k], np.random.default_rng(trial).uniform(0.05, 0.95, m))
+
+
 def test_methods_and_statuses_tables():
     assert tuple(METHODS) == SHOOT_METHODS
     assert SHOOTING_CODES == tuple(ShootingStatus)
