@@ -100,6 +100,9 @@ class ShootingResult:
     seconds: float
     simulation: SimulationResult | None
     simulation_status: SimulationStatus = SimulationStatus.SUCCESS
+    #: t_i^f of each joint in the simulation at the solution (s), as FinalState.t_stop: 0
+    #: for zero-travel joints, the end of the simulation for a joint that did not stop.
+    t_stop: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -376,11 +379,24 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
         simulation = sim.run(PControl(tuple(order), tuple(start_values), tuple(float(v) for v in switch)))
         p.simulations += 1
         final, T, sim_status = simulation.final, simulation.T, simulation.status
+        t_stop = _finish_times(simulation, p.moving, p.q0.size)
     else:
         state = sim.final(order, start_values, switch)
         p.simulations += 1
-        final, T, sim_status = state.F.copy(), state.T, state.status
-    return _result(p, config, status, switch, final, T, iterations, p.simulations, simulation, sim_status, t0)
+        final, T, sim_status, t_stop = state.F.copy(), state.T, state.status, state.t_stop.copy()
+    return _result(p, config, status, switch, final, T, iterations, p.simulations, simulation, sim_status,
+                   t_stop, t0)
+
+
+def _finish_times(simulation: SimulationResult, moving: np.ndarray, n: int) -> np.ndarray:
+    """FinalState.t_stop of a full result: each moving joint's stop event, else the end of the
+    simulation (T, the latest time reached); 0 for zero-travel joints."""
+    t = np.zeros(n)
+    t[moving] = simulation.T
+    for event in simulation.events:
+        if event.kind == "stop":
+            t[event.joint] = event.t
+    return t
 
 
 def _native(shooter, p: _Problem, config: ShootConfig, tol: np.ndarray, guess: np.ndarray,
@@ -393,12 +409,12 @@ def _native(shooter, p: _Problem, config: ShootConfig, tol: np.ndarray, guess: n
     state = out.state
     final = simulation.final if full_result else state.F.copy()
     return _result(p, config, SHOOTING_CODES[out.code], out.switch_values, final, state.T, out.iterations,
-                   out.simulations, simulation, state.status, t0)
+                   out.simulations, simulation, state.status, state.t_stop.copy(), t0)
 
 
 def _result(p: _Problem, config: ShootConfig, status: ShootingStatus, switch: np.ndarray, final: np.ndarray,
             T: float, iterations: int, simulations: int, simulation: SimulationResult | None,
-            sim_status: SimulationStatus, t0: float) -> ShootingResult:
+            sim_status: SimulationStatus, t_stop: np.ndarray, t0: float) -> ShootingResult:
     residual = final - p.qf
     message = status.value
     if sim_status is not SimulationStatus.SUCCESS:
@@ -407,7 +423,7 @@ def _result(p: _Problem, config: ShootConfig, status: ShootingStatus, switch: np
                           start_values=tuple(float(v) for v in p.start_values), switch_values=switch,
                           final=final, residual=residual, T=float(T), iterations=iterations,
                           simulations=simulations, seconds=time.perf_counter() - t0, simulation=simulation,
-                          simulation_status=sim_status)
+                          simulation_status=sim_status, t_stop=t_stop)
 
 
 def _validate(model, order, start_values) -> None:

@@ -236,21 +236,6 @@ class _Point:
     sens: np.ndarray | None = None  # dq^s/du on the moving joints, (moving, m)
 
 
-class _Recorder:
-    """A simulator that keeps the last :class:`FinalState` (shoot()'s last simulation is
-    its solution's, whose finish times the search needs); everything else is delegated."""
-
-    def __init__(self, sim):
-        self.sim, self.last = sim, None
-
-    def final(self, order, start_values, switch_values):
-        self.last = self.sim.final(order, start_values, switch_values)
-        return self.last
-
-    def __getattr__(self, name):
-        return getattr(self.sim, name)
-
-
 class _OrderSearch:
     """T(u) for one order in normalised start values u in [0, 1]^m, memoised, with
     predicted warm starts, finish-time gradients by the implicit function theorem, and
@@ -259,7 +244,7 @@ class _OrderSearch:
 
     def __init__(self, compiled, order, config: SynthesisConfig, sim: Simulator):
         self.compiled, self.order, self.config = compiled, tuple(order), config
-        self.sim = _Recorder(sim)
+        self.sim = sim
         self.q0 = np.asarray(compiled.model.task.start, float)
         self.qf = np.asarray(compiled.model.task.target, float)
         self.ranges = [(float(self.q0[k]), float(self.qf[k])) for k in self.order[:-1]]  # (q^0, q^f) of order[k]
@@ -296,12 +281,12 @@ class _OrderSearch:
                                                                    NEAR_ITERATIONS)) if near else self.config.shoot
             res = shoot(self.compiled, self.order, key, config=config, simulator=self.sim,
                         initial=warm, full_result=False)
-            t = self.sim.last.t_stop[self.moving].copy()  # the last simulation of shoot() is the solution's
+            t = res.t_stop[self.moving]  # finish times of the solution's simulation
             if not res.success and warm is not None and not near:  # a poor warm start: retry from the default guess
                 self.simulations += res.simulations
                 res = shoot(self.compiled, self.order, key, config=self.config.shoot, simulator=self.sim,
                             full_result=False)
-                t = self.sim.last.t_stop[self.moving].copy()
+                t = res.t_stop[self.moving]
             self.shoots += 1
             self.simulations += res.simulations
             self.cache[key] = _Point(res, t if res.feasible else None)

@@ -35,6 +35,8 @@ def _assert_agree(c, py):
     np.testing.assert_allclose(c.final, py.final, rtol=0, atol=AGREE)
     np.testing.assert_allclose(c.residual, py.residual, rtol=0, atol=AGREE)
     assert abs(c.T - py.T) <= AGREE
+    np.testing.assert_allclose(c.t_stop, py.t_stop, rtol=0, atol=AGREE)
+    assert abs(np.max(c.t_stop) - c.T) <= AGREE
 
 
 # Table 1 rows (polar, start values of the paper), cylindrical and planar2r, both methods.
@@ -122,6 +124,12 @@ def test_warm_start_and_full_result(compiled_models):
         assert abs(a.t - b.t) <= AGREE
     assert c.simulation.holding_within_bounds == py.simulation.holding_within_bounds
     np.testing.assert_allclose(c.simulation.holding_max, py.simulation.holding_max, rtol=1e-9)
+    # the finish times of a full result are its stop events, as those of final()
+    lean = shoot(compiled, (0, 1), (1.011,), simulator=sim, initial=first.switch_values, full_result=False,
+                 config=ShootConfig(engine="python"))
+    for res in results:
+        np.testing.assert_allclose(res.t_stop, lean.t_stop, rtol=0, atol=AGREE)
+        assert sorted(res.t_stop) == sorted(e.t for e in res.simulation.events if e.kind == "stop")
     # the simulator's own switching-value buffer is untouched by the C solve
     again = sim.final((0, 1), (1.011,), tuple(c.switch_values))
     assert abs(again.T - c.T) <= AGREE
