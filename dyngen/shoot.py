@@ -15,16 +15,23 @@ Two methods, both making one compiled simulation per evaluation of F:
   on any joint whose Newton step would leave its travel. Converges to ``tol`` (1e-10 by
   default).
 
+Both run in one call into C (``dyngen_shoot``, :mod:`dyngen.cshoot`) when the simulator has a
+native shooter (the compiled backend), and as the Python loops below over
+:meth:`Simulator.final` otherwise; the two give the same statuses, iterates and counts.
+
 Joint indices are 0-based here.
 """
 from __future__ import annotations
 
 import enum
+import functools
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
+from . import cshoot  # noqa: F401  (the compiled backend's native shooter, loaded with this module)
 from .errors import ShootingError
 from .pcontrol import COMPLETE, ControlNames, validate_control
 from .simulate import PControl, SimulateConfig, SimulationResult, SimulationStatus, Simulator
@@ -32,6 +39,10 @@ from .simulate import PControl, SimulateConfig, SimulationResult, SimulationStat
 FD_STEP = 1e-7  # forward-difference step in normalised switching values
 MAX_BACKTRACKS = 30
 MAX_HALVINGS = 60  # bisection halvings of one switching value (2^-60 of its travel)
+N_RETREATS = 2  # Newton: failed starts answered by x = (x + guess) / 2 ...
+N_RESTARTS = 18  # ... and then by fixed pseudo-random points (_restarts)
+#: Where the shooting runs: ``auto`` (native if the simulator has a shooter, else Python).
+ENGINES = ("auto", "native", "python")
 
 #: How shooting's messages name the control's fields (1-based, as the CLI's).
 SHOOT_NAMES = ControlNames(order="`order`", start_values="`start`", switch_values="`switch`", base=1)
@@ -48,6 +59,10 @@ class ShootingStatus(enum.Enum):
                      "loosen tol or tighten the integrator tolerances")
 
 
+#: Status codes of the C shooting solver: the index of a status in this tuple.
+SHOOTING_CODES: tuple[ShootingStatus, ...] = tuple(ShootingStatus)
+
+
 @dataclass(frozen=True)
 class ShootConfig:
     """Shooting settings.
@@ -57,16 +72,22 @@ class ShootConfig:
     converged solution always satisfies eq. (9). ``max_iterations`` bounds Newton iterations
     or bisection sweeps. ``simulate`` is the integrator configuration. Ranges:
     :data:`dyngen.settings.SETTINGS`.
+    ``engine``: where the solve runs, one of :data:`ENGINES` (``native``: in one C call, an
+    error if the simulator has no native shooter; ``python``: the Python loop over
+    ``Simulator.final``; ``auto``: native where available).
     """
 
     method: str = "newton"
     tol: float | None = 1e-10
     max_iterations: int = 60
     simulate: SimulateConfig = SimulateConfig()
+    engine: str = "auto"
 
     def __post_init__(self):
         from .settings import check_setting
 
+        if self.engine not in ENGINES:
+            raise ShootingError(f"`engine` {self.engine!r} is unknown (choose from {', '.join(ENGINES)})")
         if self.method not in METHODS:
             raise ShootingError(f"`method` {self.method!r} is unknown (choose from {', '.join(METHODS)})")
         if self.tol is not None:
@@ -96,6 +117,9 @@ class ShootingResult:
     seconds: float
     simulation: SimulationResult | None
     simulation_status: SimulationStatus = SimulationStatus.SUCCESS
+    #: t_i^f of each joint in the simulation at the solution (s), as FinalState.t_stop: 0
+    #: for zero-travel joints, the end of the simulation for a joint that did not stop.
+    t_stop: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -121,11 +145,11 @@ class _Problem:
     def __init__(self, sim: Simulator, order, start_values):
         model = sim.model
         self.sim, self.order, self.start_values = sim, tuple(order), tuple(start_values)
-        self.q0 = np.asarray(model.task.start, float)
-        self.qf = np.asarray(model.task.target, float)
-        self.moving = np.array(sorted(self.order), dtype=int)
-        self.travel = (self.qf - self.q0)[self.moving]
-        self.switch = self.q0.copy()
+        try:
+            layout = _layout(model.task, model.bounds, self.order)
+        except TypeError:  # a task or bounds holding lists: not hashable, not cached
+            layout = _layout.__wrapped__(model.task, model.bounds, self.order)
+        self.q0, self.qf, self.moving, self.travel, self.guess = layout
         self.simulations = 0
         self.last_status = SimulationStatus.SUCCESS
 
@@ -145,6 +169,19 @@ class _Problem:
         return (state.F[self.moving] - self.qf[self.moving]) / self.travel
 
 
+@functools.lru_cache(maxsize=4096)
+def _layout(task, bounds, order: tuple[int, ...]) -> tuple[np.ndarray, ...]:
+    """q^0, q^f, the moving joints (increasing), their travel and initial_switch_fraction, for
+    one task, bounds and order (read-only arrays; a shooting solve's per-call set-up)."""
+    q0, qf = np.asarray(task.start, float), np.asarray(task.target, float)
+    moving = np.array(sorted(order), dtype=int)
+    guess = initial_switch_fraction(SimpleNamespace(task=task, bounds=bounds), moving)
+    arrays = (q0, qf, moving, (qf - q0)[moving], guess)
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
+
+
 def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
     """Constant-inertia guess: the fraction of the travel spent accelerating, |R^d|/(|R^a|+|R^d|)."""
     signs = np.sign(np.asarray(model.task.target) - np.asarray(model.task.start))[moving]
@@ -154,14 +191,72 @@ def initial_switch_fraction(model, moving: np.ndarray) -> np.ndarray:
     return decel / (accel + decel)
 
 
+def _restart_table(m: int) -> np.ndarray:
+    rows = np.ascontiguousarray([np.random.default_rng(N_RETREATS + 1 + k).uniform(0.05, 0.95, m)
+                                 for k in range(N_RESTARTS)], dtype=float).reshape(N_RESTARTS, m)
+    rows.flags.writeable = False
+    return rows
+
+
+#: The restart points of up to 16 moving joints, drawn once at import (a solve must not pay
+#: the generators' set-up): the first m draws of a generator do not depend on how many follow.
+_RESTART_TABLE = _restart_table(16)
+
+
+@functools.lru_cache(maxsize=None)
+def _restarts(m: int) -> np.ndarray:
+    """Newton's restart points after failed starts, (N_RESTARTS, m): row k uniform in
+    [0.05, 0.95) from the generator seeded N_RETREATS + 1 + k (read-only, C-contiguous)."""
+    if m > _RESTART_TABLE.shape[1]:
+        return _restart_table(m)
+    rows = np.ascontiguousarray(_RESTART_TABLE[:, :m])
+    rows.flags.writeable = False
+    return rows
+
+
+def _solve(J: np.ndarray, r: np.ndarray) -> np.ndarray | None:
+    """y with J y = r by Gaussian elimination with partial pivoting (the first largest
+    |pivot|), or None if a pivot is exactly zero (LAPACK's singular case).
+
+    The operations, in their order, of ``solve()`` in ``templates/c/dyngen_shoot.c``: the
+    Python and C shootings take bit-identical Newton steps (a near-singular J near a stall
+    would otherwise amplify two libraries' different roundings into different iterates).
+    """
+    A, b = J.tolist(), r.tolist()
+    m = len(b)
+    for c in range(m):
+        piv = c
+        for i in range(c + 1, m):
+            if abs(A[i][c]) > abs(A[piv][c]):
+                piv = i
+        if A[piv][c] == 0.0:
+            return None
+        if piv != c:
+            A[c], A[piv] = A[piv], A[c]
+            b[c], b[piv] = b[piv], b[c]
+        row = A[c]
+        for i in range(c + 1, m):
+            other = A[i]
+            factor = other[c] / row[c]
+            for k in range(c + 1, m):
+                other[k] -= factor * row[k]
+            b[i] -= factor * b[c]
+    for c in range(m - 1, -1, -1):
+        v = b[c]
+        for k in range(c + 1, m):
+            v -= A[c][k] * b[k]
+        b[c] = v / A[c][c]
+    return np.array(b)
+
+
 def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
     """Damped, projected Newton; returns (x, r, iterations, status)."""
     r = p.residual(x)
     trials = 0
-    while r is None and trials < 20:  # find a point where the simulation succeeds
+    while r is None and trials < N_RETREATS + N_RESTARTS:  # find a point where the simulation succeeds
         trials += 1
-        x = 0.5 * (x + initial_switch_fraction(p.sim.model, p.moving)) if trials < 3 else np.clip(
-            np.random.default_rng(trials).uniform(0.05, 0.95, x.size), 0, 1)
+        x = (0.5 * (x + p.guess) if trials <= N_RETREATS
+             else _restarts(x.size)[trials - N_RETREATS - 1].copy())
         r = p.residual(x)
     if r is None:
         return x, None, 0, ShootingStatus.SIMULATION_FAILED
@@ -179,10 +274,8 @@ def _newton(p: _Problem, x: np.ndarray, tol: np.ndarray, max_iterations: int):
                 xh[j] += h
                 rh = p.residual(xh)
             J[:, j] = (rh - r) / h if rh is not None else 0.0
-        try:
-            dx = -np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            dx = -r  # F_i increases with q_i^s: fall back to a diagonal step
+        y = _solve(J, r)
+        dx = -r if y is None else -y  # singular: F_i increases with q_i^s, a diagonal step
         if not np.all(np.isfinite(dx)):
             dx = -r
         norm = np.max(np.abs(r) / tol)
@@ -207,7 +300,7 @@ def _bisection(p: _Problem, tol: np.ndarray, max_iterations: int):
     ``max_iterations`` bounds the sweeps over the joints.
     """
     m = p.moving.size
-    x = initial_switch_fraction(p.sim.model, p.moving)
+    x = p.guess.copy()
     position = {int(j): k for k, j in enumerate(p.moving)}
     sequence = [position[int(j)] for j in p.order]
     r = p.residual(x)
@@ -280,26 +373,65 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
     if config.tol is not None:
         tol_abs = np.minimum(tol_abs, config.tol)
     tol = tol_abs / np.abs(p.travel)
+    shooter = None if config.engine == "python" or p.moving.size == 0 else sim.shooter()
+    if config.engine == "native" and shooter is None and p.moving.size:
+        raise ShootingError(f"`engine` 'native': the {type(sim).__name__} backend has no native "
+                            "shooting solver (use engine 'auto' or 'python')")
+    guess = p.guess
+    x0 = guess
+    if config.method == "newton" and initial is not None:
+        x0 = np.clip((np.asarray(initial, float)[p.moving] - p.q0[p.moving]) / p.travel, 0.0, 1.0)
+    if shooter is not None:
+        return _native(shooter, p, config, tol, tol_abs, guess, x0, full_result, t0)
     if p.moving.size == 0:
         x, r, iterations, status = np.zeros(0), np.zeros(0), 0, ShootingStatus.CONVERGED
     elif config.method == "bisection":
         x, r, iterations, status = _bisection(p, tol, config.max_iterations)
     else:
-        if initial is not None:
-            x0 = np.clip((np.asarray(initial, float)[p.moving] - p.q0[p.moving]) / p.travel, 0.0, 1.0)
-        else:
-            x0 = initial_switch_fraction(model, p.moving)
-        x, r, iterations, status = _newton(p, x0, tol, config.max_iterations)
+        x, r, iterations, status = _newton(p, x0.copy(), tol, config.max_iterations)
     switch = p.switch_values(x)
     simulation = None
     if full_result:
         simulation = sim.run(PControl(tuple(order), tuple(start_values), tuple(float(v) for v in switch)))
         p.simulations += 1
         final, T, sim_status = simulation.final, simulation.T, simulation.status
+        t_stop = _finish_times(simulation, p.moving, p.q0.size)
     else:
         state = sim.final(order, start_values, switch)
         p.simulations += 1
-        final, T, sim_status = state.F.copy(), state.T, state.status
+        final, T, sim_status, t_stop = state.F.copy(), state.T, state.status, state.t_stop.copy()
+    return _result(p, config, status, switch, final, T, iterations, p.simulations, simulation, sim_status,
+                   t_stop, t0, tol_abs)
+
+
+def _finish_times(simulation: SimulationResult, moving: np.ndarray, n: int) -> np.ndarray:
+    """FinalState.t_stop of a full result: each moving joint's stop event, else the end of the
+    simulation (T, the latest time reached); 0 for zero-travel joints."""
+    t = np.zeros(n)
+    t[moving] = simulation.T
+    for event in simulation.events:
+        if event.kind == "stop":
+            t[event.joint] = event.t
+    return t
+
+
+def _native(shooter, p: _Problem, config: ShootConfig, tol: np.ndarray, tol_abs: np.ndarray,
+            guess: np.ndarray, x0: np.ndarray, full_result: bool, t0: float) -> ShootingResult:
+    """The whole solve in one call of the simulator's native shooter, then the same result."""
+    out = shooter.solve(config.method, p.order, p.start_values, p.moving, tol, guess, x0,
+                        max_iterations=config.max_iterations, fd_step=FD_STEP, max_backtracks=MAX_BACKTRACKS,
+                        max_halvings=MAX_HALVINGS, n_retreats=N_RETREATS, restarts=_restarts(p.moving.size))
+    simulation = shooter.last_simulation() if full_result else None
+    state = out.state
+    final = simulation.final if full_result else state.F.copy()
+    return _result(p, config, SHOOTING_CODES[out.code], out.switch_values, final, state.T, out.iterations,
+                   out.simulations, simulation, state.status, state.t_stop.copy(), t0, tol_abs)
+
+
+def _result(p: _Problem, config: ShootConfig, status: ShootingStatus, switch: np.ndarray, final: np.ndarray,
+            T: float, iterations: int, simulations: int, simulation: SimulationResult | None,
+            sim_status: SimulationStatus, t_stop: np.ndarray, t0: float, tol_abs: np.ndarray) -> ShootingResult:
+    """The result, with the status following the final residual against ``tol_abs`` (rad or m)."""
     residual = final - p.qf
     if status is ShootingStatus.CONVERGED and not _confirmed(residual[p.moving], tol_abs):
         status = ShootingStatus.NOT_CONFIRMED  # the status follows the reported residual
@@ -310,11 +442,11 @@ def shoot(compiled, order, start_values, *, config: ShootConfig = ShootConfig(),
         message += f" (max|F - q^f| = {np.max(np.abs(residual[p.moving])):.2e} > tol = {np.min(tol_abs):.2e})"
     if sim_status is not SimulationStatus.SUCCESS:
         message += f"; simulation: {sim_status.name}: {sim_status.value}"
-    return ShootingResult(status=status, message=message, method=config.method, order=tuple(order),
-                          start_values=tuple(float(v) for v in start_values), switch_values=switch,
+    return ShootingResult(status=status, message=message, method=config.method, order=p.order,
+                          start_values=tuple(float(v) for v in p.start_values), switch_values=switch,
                           final=final, residual=residual, T=float(T), iterations=iterations,
-                          simulations=p.simulations, seconds=time.perf_counter() - t0, simulation=simulation,
-                          simulation_status=sim_status)
+                          simulations=simulations, seconds=time.perf_counter() - t0, simulation=simulation,
+                          simulation_status=sim_status, t_stop=t_stop)
 
 
 def _confirmed(residual: np.ndarray, tol_abs: np.ndarray) -> bool:
