@@ -153,8 +153,12 @@ def search_settings(config: SynthesisConfig) -> dict:
 
 def search_identity(compiled, config: SynthesisConfig) -> dict:
     """Model, task and settings of a search, as stored in a stream file's header."""
+    from .cache import model_fingerprint
+
     model = compiled.model
-    return {"model": model.name, "model_hash": compiled.sources.content_hash,
+    # the dynamics' identity: the cache key when compiled (no regeneration of the sources)
+    model_hash = compiled.key or hashlib.sha256(model_fingerprint(model).encode()).hexdigest()
+    return {"model": model.name, "model_hash": model_hash,
             "task": {"start": list(model.task.start), "target": list(model.task.target),
                      "upper": list(model.bounds.upper), "lower": list(model.bounds.lower),
                      "limits": None if model.limits is None else [list(model.limits.lower),
