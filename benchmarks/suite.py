@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 from typing import Callable, NamedTuple
 
-from . import controller, motion, nlp, pycall, rhs, scaling
+from . import build, controller, motion, nlp, pycall, rhs, scaling
 from .common import BenchResult, Context, Settings, Unavailable
 from .report import render
 from .timing import machine, versions
@@ -60,6 +60,10 @@ KINDS: dict[str, Kind] = {
     "batch": Kind("batched forward dynamics, per state",
                   "Time per state of forward dynamics at K states: one batched C call (CompiledModel.batch) "
                   "against Python loops over the fast path and over pinocchio.aba.", pycall.run_batch),
+    "build": Kind("build times, cold and warm",
+                  "Seconds inside build_model in a fresh process: cold (empty cache: derive, generate, compile) "
+                  "and warm (the cached library found by the model's content key), and the whole process "
+                  "time with Python's imports.", build.run),
     "controller": Kind("exported P-control",
                        "Time of one step of the exported C controller (holding force included), timed in C, "
                        "and the closed loop with the plant against the open-loop prediction, with threshold "

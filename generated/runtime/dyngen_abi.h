@@ -101,7 +101,8 @@ enum {
     SH_CONVERGED = 0,
     SH_NO_CONVERGENCE = 1,
     SH_SIMULATION_FAILED = 2,
-    SH_STALLED = 3
+    SH_STALLED = 3,
+    SH_NOT_CONFIRMED = 4
 };
 
 /* Input and output of one shooting solve (F(q^s) = q^f for a fixed order and start
