@@ -68,7 +68,19 @@ def batch(count: int, dask: bool) -> None:
         runs = [("dask LocalCluster, 1 worker", 1, "local"), ("dask LocalCluster, 2 workers", 2, "local")]
     times = []
     for label, workers, address in runs:
+        cluster = None
+        if address == "local":  # a cluster of exactly `workers` processes, started outside the timing
+            import logging
+
+            from distributed import LocalCluster
+
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   scheduler_kwargs={"dashboard": False}, silence_logs=logging.CRITICAL)
+            address = cluster.scheduler_address
+            run_batch(compiled, tasks[:4], SynthesisConfig(workers=workers), dask=address)  # workers load the model
         records, seconds = _timed(lambda: run_batch(compiled, tasks, SynthesisConfig(workers=workers), dask=address))
+        if cluster is not None:
+            cluster.close()
         ok = sum(r.get("search_status") == "optimal" for r in records)
         times.append(seconds)
         print(f"polar batch of {count} tasks, {label}: {seconds:.2f} s ({1e3 * seconds / count:.1f} ms per task), "
