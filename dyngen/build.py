@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from . import cache
-from .errors import CompileError, ModelError
+from .errors import CompileError
 
 if TYPE_CHECKING:  # pragma: no cover
     from .model import ManipulatorModel
@@ -582,20 +582,14 @@ def _load_functions(compiled: CompiledModel):
 def _check_mass_matrix(compiled: CompiledModel) -> None:
     """M must be symmetric positive definite at the task's start (as :func:`derive` checks),
     evaluated in the cached library: the task is not part of the cache key."""
-    import numpy as np
+    from .checks import check_mass_matrix
 
     model, n = compiled.model, compiled.model.n
     field_name = _FIELD_OF_METHOD.get(compiled.manifest.get("method"), "[model]")
     where = f"{model.source}: {field_name}: mass matrix at the task's start q = {list(model.task.start)}"
     values = _call_mass_matrix(load_library(compiled), compiled.manifest["functions"]["mass_matrix"],
                                model.task.start, n)
-    if not np.all(np.isfinite(values)):
-        raise ModelError(f"{where} is not finite")
-    if not np.allclose(values, values.T, rtol=1e-12, atol=1e-12 * np.abs(values).max()):
-        raise ModelError(f"{where} is not symmetric")
-    eig = np.linalg.eigvalsh(values)
-    if eig.min() <= 1e-12 * max(1.0, eig.max()):
-        raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")
+    check_mass_matrix(values, where)
 
 
 def _call_mass_matrix(lib, sig: dict, q, n: int):

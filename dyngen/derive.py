@@ -148,13 +148,9 @@ def _check_mass_matrix(eom: EquationsOfMotion, field_name: str) -> None:
         values = np.array([float(ca.evalf(e)) for e in entries], dtype=float).reshape(n, n)
     except Exception:  # noqa: BLE001 - any failure here means M is not numeric at q^0
         raise ModelError(f"{where} cannot be evaluated (is every name a coordinate or a parameter?)") from None
-    if not np.all(np.isfinite(values)):
-        raise ModelError(f"{where} is not finite")
-    if not np.allclose(values, values.T, rtol=1e-12, atol=1e-12 * np.abs(values).max()):
-        raise ModelError(f"{where} is not symmetric")
-    eig = np.linalg.eigvalsh(values)
-    if eig.min() <= 1e-12 * max(1.0, eig.max()):
-        raise ModelError(f"{where} is not positive definite (smallest eigenvalue {eig.min():.6g})")
+    from .checks import check_mass_matrix
+
+    check_mass_matrix(values, where)
 
 
 def tree_size(exprs) -> int:
