@@ -43,7 +43,14 @@ def _control_from_file(path: str, compiled):
             raise cli.CliError(f"--from {path}: `{key}` must be a list of numbers, got {value!r}")
         return value
 
-    order = tuple(int(k) - 1 for k in numbers("order", int))
+    from .pcontrol import moving_joints
+
+    order_1 = tuple(int(k) for k in numbers("order", int))
+    moving_1 = sorted(k + 1 for k in moving_joints(compiled.model))
+    if sorted(order_1) != moving_1:
+        raise cli.CliError(f"--from {path}: `order` {list(order_1)} must be a permutation of the moving joints "
+                           f"{moving_1} (numbered from 1)")
+    order = tuple(k - 1 for k in order_1)
     start = tuple(float(v) for v in numbers("start", (int, float)))
     switch = tuple(float(v) for v in numbers("switch", (int, float)))
     if not all(math.isfinite(v) for v in start + switch):

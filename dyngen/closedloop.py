@@ -120,7 +120,7 @@ def parse_perturbation(text: str | None, model) -> dict[str, float]:
             raise ClosedLoopError(f"--perturb {name}: not a parameter of model {model.name} (parameters: {known})")
         factor = 1.0 + percent / 100.0
         if not (math.isfinite(factor) and factor > 0):
-            raise ClosedLoopError(f"--perturb {item.strip()}: the scaled value must stay > 0 times the nominal")
+            raise ClosedLoopError(f"--perturb {item.strip()}: the factor 1 + N/100 must be finite and > 0")
         factors[name] = factor
     return factors
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import subprocess
 
 import pytest
 
@@ -30,16 +29,6 @@ def tasks_file(tmp_path):
     return path
 
 
-@pytest.fixture
-def cli(capsys):
-    from dyngen.cli import main
-
-    def run(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out = capsys.readouterr()
-        return subprocess.CompletedProcess(args, code, out.out, out.err)
-    return run
 
 
 def single_optimize(compiled, start, target, upper=None, lower=None):

@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -29,17 +28,6 @@ G = 9.81
 FAST = SynthesisConfig(scan_points=11)
 
 
-@pytest.fixture
-def cli(capsys):
-    """Run ``dyngen ARGS`` in this process -> (exit code, stdout, stderr)."""
-    from dyngen.cli import main
-
-    def run(*args):
-        capsys.readouterr()
-        code = main([str(a) for a in args])
-        out = capsys.readouterr()
-        return subprocess.CompletedProcess(args, code, out.out, out.err)
-    return run
 
 
 def comparable(orders):

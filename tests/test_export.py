@@ -235,3 +235,13 @@ def test_damaged_closed_loop_library_is_rebuilt(polar_p0):
         closedloop_library(compiled, spec, compiled)
     again = closedloop(compiled, control, config=config).threshold
     assert again.T == first.T and np.array_equal(again.final, first.final)
+
+
+def test_from_file_order_is_checked_in_1_based_terms(tmp_path):
+    """A `--from` file's order is in the CLI's numbering (from 1) and its error says so."""
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"order": [0, 5], "start": [1.0], "switch": [1.1, 0.3]}')
+    proc = _cli("export", "polar", "--output", str(tmp_path / "c"), "--from", str(bad))
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == (f"dyngen export: error: --from {bad}: `order` [0, 5] must be a permutation "
+                                   "of the moving joints [1, 2] (numbered from 1)")
